@@ -1,0 +1,91 @@
+"""One pass of forward kinematics, Jacobians and dexterity indices (pure numpy).
+
+This is the entry point the node, the CLI and the analysis tools call. It evaluates the trig of
+each joint once and shares it between the pose and the Jacobian. One configuration (shape (6,))
+runs on Python floats (fast enough for a 1 kHz callback); a batch (N, 6) runs vectorised, in
+cache-sized chunks, with no Python loop over configurations.
+"""
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from .dexterity import DexterityIndices, check_characteristic_length, indices_from_entries
+from .jacobian import chain_entries, shift_entries
+from .kinematics import (HandleModel, as_joint_array, assemble, interference_free,
+                         joint_trig, within_limits)
+
+JACOBIAN_POINTS = ('rcm', 'ee')
+
+
+@dataclass(frozen=True)
+class HandleState:
+    """Everything computed for one handle at one configuration or a batch (leading axis N)."""
+
+    handle: str
+    q: np.ndarray                   # (..., 6) [rad]
+    R_base_ee: np.ndarray           # (..., 3, 3)
+    p_base_rcm_m: np.ndarray        # (..., 3) [m]
+    p_base_ee_m: np.ndarray         # (..., 3) [m]
+    jacobian_rcm_world: Optional[np.ndarray]   # (..., 6, 6), paper eq (8); None if not kept
+    jacobian_ee_world: Optional[np.ndarray]    # (..., 6, 6); None if not kept
+    indices: DexterityIndices       # of the Jacobian at `index_point`
+    index_point: str                # 'rcm' (the paper's) or 'ee'
+    within_limits: np.ndarray       # (...,) bool
+    interference_free: np.ndarray   # (...,) bool
+
+
+def _evaluate_block(model, q, index_point, characteristic_length_m):
+    c, s = joint_trig(q)
+    r, p_rcm, p_ee, j_rcm = chain_entries(model, c, s)
+    j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm)))
+    j_rcm_a, j_ee_a = assemble(j_rcm, (6, 6)), assemble(j_ee, (6, 6))
+    if index_point == 'rcm':
+        idx = indices_from_entries(j_rcm, j_rcm_a, characteristic_length_m)
+    else:
+        idx = indices_from_entries(j_ee, j_ee_a, characteristic_length_m)
+    return (assemble(r, (3, 3)), assemble(p_rcm, (3,)), assemble(p_ee, (3,)), j_rcm_a,
+            j_ee_a, idx)
+
+
+def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
+             characteristic_length_m: float = 1.0, keep_jacobians: bool = True,
+             chunk: int = 16384,
+             progress: Optional[Callable[[int], None]] = None) -> HandleState:
+    """Poses, Jacobians and indices of ``model`` at q, shape (6,) or (N, 6) [rad].
+
+    ``keep_jacobians=False`` drops the (N, 6, 6) arrays (a 5 M-point sweep would need 2.9 GB
+    for them); ``progress(n)`` is called after each chunk of n configurations.
+    """
+    if index_point not in JACOBIAN_POINTS:
+        raise ValueError(f'index_point must be one of {JACOBIAN_POINTS}, got {index_point!r}')
+    check_characteristic_length(characteristic_length_m)
+    q = as_joint_array(q)
+    geometry = model.geometry
+    if q.ndim == 1:
+        R, p_rcm, p_ee, j_rcm, j_ee, idx = _evaluate_block(model, q, index_point,
+                                                           characteristic_length_m)
+        return HandleState(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
+                           bool(within_limits(geometry, q)),
+                           bool(interference_free(geometry, q)))
+    n = q.shape[0]
+    R = np.empty((n, 3, 3))
+    p_rcm, p_ee = np.empty((n, 3)), np.empty((n, 3))
+    j_rcm = np.empty((n, 6, 6)) if keep_jacobians else None
+    j_ee = np.empty((n, 6, 6)) if keep_jacobians else None
+    fields = {k: np.empty(n) for k in DexterityIndices.__dataclass_fields__
+              if k != 'characteristic_length_m'}
+    for i in range(0, n, chunk):
+        sl = slice(i, min(i + chunk, n))
+        out = _evaluate_block(model, q[sl], index_point, characteristic_length_m)
+        R[sl], p_rcm[sl], p_ee[sl] = out[0], out[1], out[2]
+        if keep_jacobians:
+            j_rcm[sl], j_ee[sl] = out[3], out[4]
+        for k, arr in fields.items():
+            arr[sl] = getattr(out[5], k)
+        if progress is not None:
+            progress(sl.stop - sl.start)
+    idx = DexterityIndices(**fields, characteristic_length_m=float(characteristic_length_m))
+    return HandleState(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
+                       within_limits(geometry, q), interference_free(geometry, q))

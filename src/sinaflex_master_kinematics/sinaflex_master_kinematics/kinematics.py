@@ -1,0 +1,265 @@
+"""Forward kinematics of one Sinaflex master handle (pure numpy; never imports rclpy).
+
+Joint vector q = [theta1, theta2, theta3, yaw, pitch, roll] [rad], shape (6,) for one
+configuration or (N, 6) for a batch. Every formula below is written once, over the cosines and
+sines of the joints, with plain arithmetic; it therefore runs on Python floats (the scalar path:
+a 1 kHz callback) and on numpy arrays (the batched path: no Python loop over configurations).
+
+Frames and conventions (docs/kinematics.md derives them):
+- base: z up; the handle's theta1 axis is the base z axis through the shoulder.
+- eq (1): ``R_base_ee1 = Rz(theta1) Rx(-theta3)``; the last link points along ee1's y axis.
+- corrected eq (2): ``R_0g_ee = Rz(yaw) Rx(pitch) M Rz(roll)``, M the cyclic permutation
+  (x, y, z) -> (z, x, y); equal to Table I's modified-DH chain with yaw + pi, pitch + pi.
+- eq (4): ``R_base_ee = R_base_ee1 ee1_R_0g R_0g_ee``.
+- eq (5): ``p_ee = p_rcm + R_base_ee [0, 0, r_ee]``, with
+  ``p_rcm = p_shoulder + Rz(theta1) (L1 [0, sin theta2, cos theta2]
+  + (L2 + d_rcm) [0, cos theta3, -sin theta3])``.
+- a mirrored handle is the image of this chain through the base y-z plane: positions
+  ``S p``, rotations ``S R S`` with ``S = diag(-1, 1, 1)``.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from .geometry import Geometry, HANDLE_NAMES, KINEMATIC_JOINTS
+
+# (x, y, z) -> (z, x, y): the gimbal's roll axis is the pitch frame's y axis.
+M_GIMBAL = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class HandleModel:
+    """Constants of one handle's chain, precomputed from a :class:`Geometry`."""
+
+    name: str
+    geometry: Geometry
+    mirrored: bool
+    upper_arm_length_m: float
+    rcm_distance_m: float
+    r_ee_m: float
+    shoulder_offset_m: tuple
+    ee1_R_0g: tuple          # 9 entries, row-major
+    mount_is_identity: bool
+
+    @classmethod
+    def from_geometry(cls, geometry: Geometry, handle: str) -> 'HandleModel':
+        """Build the model of ``handle`` ('left' or 'right') from a validated geometry."""
+        if handle not in geometry.mirrored:
+            known = ', '.join(geometry.handles)
+            raise ValueError(f'unknown handle {handle!r} (geometry defines: {known})')
+        mount = tuple(v for row in geometry.ee1_R_0g for v in row)
+        identity = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        return cls(handle, geometry, geometry.mirrored[handle], geometry.upper_arm_length_m,
+                   geometry.rcm_distance_m, geometry.r_ee_m, geometry.shoulder_offset_m,
+                   mount, all(abs(a - b) < 1e-15 for a, b in zip(mount, identity)))
+
+
+def handle_models(geometry: Geometry) -> dict:
+    """Return {handle name: HandleModel} for every handle the geometry defines."""
+    return {h: HandleModel.from_geometry(geometry, h) for h in HANDLE_NAMES
+            if h in geometry.mirrored}
+
+
+def as_joint_array(q, name='joint positions') -> np.ndarray:
+    """Return q as a float array of shape (6,) or (N, 6); raise ValueError if it is not one.
+
+    Non-finite values are rejected: the core never turns a NaN into a plausible pose.
+    """
+    arr = np.asarray(q, dtype=float)
+    if arr.ndim not in (1, 2) or arr.shape[-1] != 6:
+        raise ValueError(f'{name}: expected 6 values [theta1 theta2 theta3 yaw pitch roll] '
+                         f'per configuration, got shape {arr.shape}')
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(np.atleast_2d(arr)))[0]
+        raise ValueError(f'{name}: non-finite value {np.atleast_2d(arr)[tuple(bad)]!r} '
+                         f'(row {bad[0]}, column {bad[1]})')
+    return arr
+
+
+def joint_trig(q: np.ndarray):
+    """Cosines and sines of the six joints: two 6-tuples of floats, or of (N,) arrays."""
+    if q.ndim == 1:
+        # math on floats is ~20x cheaper than numpy on 0-d arrays: this is the 1 kHz path.
+        values = q.tolist()
+        return tuple(map(math.cos, values)), tuple(map(math.sin, values))
+    return tuple(np.cos(q).T.copy()), tuple(np.sin(q).T.copy())
+
+
+def matmul3(a, b):
+    """Product of two 3x3 matrices given as 9 row-major entries (floats or arrays)."""
+    return tuple(a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
+                 for i in range(3) for j in range(3))
+
+
+def rotation_base_ee1_entries(c, s):
+    """Paper eq (1): ``Rz(theta1) Rx(-theta3)``, 9 row-major entries."""
+    c1, s1, c3, s3 = c[0], s[0], c[2], s[2]
+    return (c1, -s1 * c3, -s1 * s3,
+            s1, c1 * c3, c1 * s3,
+            0.0 * c1, -s3, c3)
+
+
+def rotation_0g_ee_entries(c, s):
+    """Paper eq (2) with its sign typo corrected (r21): ``Rz(yaw) Rx(pitch) M Rz(roll)``."""
+    cy, sy, cp, sp, cr, sr = c[3], s[3], c[4], s[4], c[5], s[5]
+    return (cy * sr + sy * sp * cr, cy * cr - sy * sp * sr, -sy * cp,
+            sy * sr - cy * sp * cr, sy * cr + cy * sp * sr, cy * cp,
+            cp * cr, -cp * sr, sp)
+
+
+def rotation_base_0g_entries(model: HandleModel, c, s):
+    """``R_base_ee1 ee1_R_0g`` of the right-handed chain (before mirroring)."""
+    r_ee1 = rotation_base_ee1_entries(c, s)
+    return r_ee1 if model.mount_is_identity else matmul3(r_ee1, model.ee1_R_0g)
+
+
+def rcm_position_entries(model: HandleModel, c, s):
+    """``p_rcm`` of the right-handed chain (before mirroring) [m], 3 entries."""
+    reach, height = arm_reach_height(model, c, s)
+    p0 = model.shoulder_offset_m
+    return (p0[0] - s[0] * reach, p0[1] + c[0] * reach, p0[2] + height)
+
+
+def arm_reach_height(model: HandleModel, c, s):
+    """Horizontal reach and height of the RCM above the shoulder [m] (theta1 frame)."""
+    l1, lr = model.upper_arm_length_m, model.rcm_distance_m
+    return l1 * s[1] + lr * c[2], l1 * c[1] - lr * s[2]
+
+
+def mirror_vector(v):
+    """``S v`` for S = diag(-1, 1, 1)."""
+    return (-v[0], v[1], v[2])
+
+
+def mirror_rotation(r):
+    """``S R S`` for S = diag(-1, 1, 1): a proper rotation again."""
+    return (r[0], -r[1], -r[2], -r[3], r[4], r[5], -r[6], r[7], r[8])
+
+
+def assemble(entries, shape):
+    """Stack entries (all floats, or all (N,) arrays) into (*shape) or (N, *shape)."""
+    if not isinstance(entries[0], np.ndarray):
+        return np.array(entries, dtype=float).reshape(shape)
+    out = np.empty((len(entries), entries[0].shape[0]))
+    for i, e in enumerate(entries):
+        out[i] = e
+    return np.moveaxis(out.reshape(shape + (out.shape[1],)), -1, 0)
+
+
+@dataclass(frozen=True)
+class ForwardKinematics:
+    """Poses of one handle for one configuration or a batch (leading axis N)."""
+
+    R_base_ee: np.ndarray       # (..., 3, 3) rotation of the ee/rcm frame in the base frame
+    p_base_rcm_m: np.ndarray    # (..., 3) RCM position in the base frame [m]
+    p_base_ee_m: np.ndarray     # (..., 3) EE position in the base frame [m]
+
+
+def pose_entries(model: HandleModel, c, s, r_base_0g=None, r_0g_ee=None):
+    """(R_base_ee, p_rcm, p_ee) as entry tuples, mirroring applied.
+
+    ``r_base_0g`` / ``r_0g_ee`` may be passed in when the caller (the Jacobian) has them.
+    """
+    if r_base_0g is None:
+        r_base_0g = rotation_base_0g_entries(model, c, s)
+    if r_0g_ee is None:
+        r_0g_ee = rotation_0g_ee_entries(c, s)
+    r = matmul3(r_base_0g, r_0g_ee)
+    p_rcm = rcm_position_entries(model, c, s)
+    if model.mirrored:
+        r, p_rcm = mirror_rotation(r), mirror_vector(p_rcm)
+    r_ee = model.r_ee_m
+    p_ee = (p_rcm[0] + r_ee * r[2], p_rcm[1] + r_ee * r[5], p_rcm[2] + r_ee * r[8])
+    return r, p_rcm, p_ee
+
+
+def forward_kinematics(model: HandleModel, q) -> ForwardKinematics:
+    """Paper eqs (1)-(5): orientation and the RCM and EE positions, scalar or batched."""
+    q = as_joint_array(q)
+    c, s = joint_trig(q)
+    r, p_rcm, p_ee = pose_entries(model, c, s)
+    return ForwardKinematics(assemble(r, (3, 3)), assemble(p_rcm, (3,)), assemble(p_ee, (3,)))
+
+
+def link_points(model: HandleModel, q) -> np.ndarray:
+    """Shoulder, elbow, ee1 (gimbal mount), RCM and EE positions [m], shape (..., 5, 3).
+
+    For drawing the handle (markers, plots); the RCM and EE equal forward_kinematics'.
+    """
+    q = as_joint_array(q)
+    c, s = joint_trig(q)
+    g = model.geometry
+    p0 = model.shoulder_offset_m
+    l1, l2 = g.upper_arm_length_m, g.forearm_length_m
+    elbow = (l1 * s[1], l1 * c[1])
+    ee1 = (elbow[0] + l2 * c[2], elbow[1] - l2 * s[2])
+    pts = []
+    for reach, height in ((0.0 * c[0], 0.0 * c[0]), elbow, ee1):
+        p = (p0[0] - s[0] * reach, p0[1] + c[0] * reach, p0[2] + height)
+        pts.extend(mirror_vector(p) if model.mirrored else p)
+    _, p_rcm, p_ee = pose_entries(model, c, s)
+    pts.extend(p_rcm)
+    pts.extend(p_ee)
+    return assemble(tuple(pts), (5, 3))
+
+
+def quaternion_from_rotation(R) -> np.ndarray:
+    """Unit quaternion [x, y, z, w] (w >= 0) of rotation matrices (..., 3, 3).
+
+    Shepperd's method: pick the largest of 4 candidate denominators, so that no branch divides
+    by a small number.
+    """
+    R = np.asarray(R, dtype=float)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    cand = np.stack([1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22,
+                     1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22], axis=-1)
+    k = np.argmax(cand, axis=-1)
+    t = np.sqrt(np.take_along_axis(cand, k[..., None], -1)[..., 0]) * 2.0  # = 4 |q_k|
+    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], \
+        R[..., 1, 0] - R[..., 0, 1]
+    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], \
+        R[..., 1, 2] + R[..., 2, 1]
+    options = np.stack([
+        np.stack([d21 / t, d02 / t, d10 / t, t / 4.0], -1),
+        np.stack([t / 4.0, s01 / t, s02 / t, d21 / t], -1),
+        np.stack([s01 / t, t / 4.0, s12 / t, d02 / t], -1),
+        np.stack([s02 / t, s12 / t, t / 4.0, d10 / t], -1)], axis=-2)
+    quat = np.take_along_axis(options, k[..., None, None], -2)[..., 0, :]
+    quat = np.where(quat[..., 3:4] < 0.0, -quat, quat)
+    return quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+
+
+def rotation_from_quaternion(quat) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions [x, y, z, w] (normalised first)."""
+    quat = np.asarray(quat, dtype=float)
+    x, y, z, w = np.moveaxis(quat / np.linalg.norm(quat, axis=-1, keepdims=True), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)],
+        axis=-2)
+
+
+def interference_free(geometry: Geometry, q) -> np.ndarray:
+    """True where the semi-parallelogram's theta2 - theta3 rule holds (bool, shape (...,))."""
+    q = np.asarray(q, dtype=float)
+    lo, hi = geometry.theta2_minus_theta3_rad
+    d = q[..., 1] - q[..., 2]
+    return (d >= lo) & (d <= hi)
+
+
+def within_limits(geometry: Geometry, q) -> np.ndarray:
+    """True where every joint of q (shape (6,) or (N, 6)) lies within its limits (bool)."""
+    lower, upper = geometry.limits_array(KINEMATIC_JOINTS)
+    if isinstance(q, np.ndarray) and q.ndim == 1:
+        return all(lo <= x <= hi for lo, x, hi in zip(lower, q.tolist(), upper))
+    q = np.asarray(q, dtype=float)
+    return np.all((q >= np.array(lower)) & (q <= np.array(upper)), axis=-1)
+
+
+__all__ = ['HandleModel', 'handle_models', 'ForwardKinematics', 'forward_kinematics',
+           'link_points', 'interference_free', 'quaternion_from_rotation',
+           'rotation_from_quaternion', 'within_limits', 'as_joint_array',
+           'M_GIMBAL', 'HANDLE_NAMES']
