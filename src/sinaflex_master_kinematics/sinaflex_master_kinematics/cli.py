@@ -120,8 +120,8 @@ def format_state(d: dict) -> str:
 def parse_joint_values(values, where):
     """Six finite floats from strings; InputError naming ``where`` otherwise."""
     if len(values) != 6:
-        raise InputError(f'{where}: expected 6 values (theta1 theta2 theta3 yaw pitch roll '
-                         f'[rad]), got {len(values)}')
+        raise InputError(f'{where}: expected 6 values, got {len(values)} (theta1 theta2 '
+                         f'theta3 yaw pitch roll [rad])')
     out = []
     for name, text in zip(KINEMATIC_JOINTS, values):
         try:

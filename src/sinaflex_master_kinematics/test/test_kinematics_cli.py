@@ -1,0 +1,124 @@
+"""sinaflex-kinematics: success and failure paths (in-process; test/ runs the real script)."""
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+from sinaflex_master_kinematics.cli import EXIT_INPUT, NAMED_POSES, main
+from sinaflex_master_kinematics.evaluation import evaluate
+from sinaflex_master_kinematics.kinematics import HandleModel
+
+
+def run(argv):
+    out = io.StringIO()
+    code = main(argv, out=out)
+    return code, out.getvalue()
+
+
+def test_fk_json_has_the_documented_fields_at_full_precision(geometry):
+    q = [0.2, 0.3, 0.1, 0.4, -0.3, 0.5]
+    code, text = run(['fk', '--handle', 'right', '--joints', *map(str, q), '--json'])
+    assert code == 0
+    d = json.loads(text)
+    for key in ('rotation_base_ee', 'position_rcm_m', 'position_ee_m', 'jacobian',
+                'jacobian_ee_world', 'condition_number', 'manipulability', 'within_limits'):
+        assert key in d
+    st = evaluate(HandleModel.from_geometry(geometry, 'right'), np.array(q))
+    # Bit-for-bit: JSON keeps every digit of a double.
+    assert np.array_equal(np.array(d['jacobian']), st.jacobian_rcm_world)
+    assert np.array_equal(np.array(d['jacobian_ee_world']), st.jacobian_ee_world)
+    assert np.array_equal(np.array(d['position_ee_m']), st.p_base_ee_m)
+    assert np.array_equal(np.array(d['rotation_base_ee']), st.R_base_ee)
+    assert d['manipulability'] == float(st.indices.manipulability)
+    assert d['within_limits'] is True
+
+
+def test_fk_text_output_and_out_of_limit_flag(capsys):
+    code, text = run(['fk', '--handle', 'left', '--joints', '3', '0', '0', '0', '0', '0'])
+    assert code == 0
+    assert 'position_ee_m' in text and 'OUT OF JOINT LIMITS' in text
+    assert 'outside the joint limits' in capsys.readouterr().err
+
+
+def test_fk_batch_csv_with_header(tmp_path, geometry):
+    q = np.array([[0.0] * 6, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6], [-0.1, 0.0, 0.2, 0.3, -0.4, 1.0]])
+    f = tmp_path / 'poses.csv'
+    f.write_text('theta1,theta2,theta3,yaw,pitch,roll\n'
+                 + '\n'.join(','.join(repr(v) for v in row) for row in q.tolist()) + '\n')
+    code, text = run(['fk', '--handle', 'left', '--batch', str(f), '--json'])
+    assert code == 0
+    rows = json.loads(text)
+    assert len(rows) == 3
+    st = evaluate(HandleModel.from_geometry(geometry, 'left'), q)
+    for i, d in enumerate(rows):
+        assert np.array_equal(np.array(d['position_rcm_m']), st.p_base_rcm_m[i])
+        assert list(d['joints_rad'].values()) == q[i].tolist()
+    f2 = tmp_path / 'plain.txt'
+    f2.write_text('0 0 0 0 0 0\n# comment\n\n0.1 0.2 0.3 0.4 0.5 0.6\n')
+    code, text = run(['fk', '--handle', 'left', '--batch', str(f2), '--json'])
+    assert code == 0 and len(json.loads(text)) == 2
+
+
+@pytest.mark.parametrize('argv, message', [
+    (['fk', '--handle', 'right', '--joints', '0', '0', '0'], 'expected 6 values, got 3'),
+    (['fk', '--handle', 'right', '--joints', '0', '0', '0', '0', 'nan', '0'],
+     'pitch = \'nan\' is not finite'),
+    (['fk', '--handle', 'right', '--joints', '0', '0', '0', '0', 'inf', '0'], 'not finite'),
+    (['fk', '--handle', 'right', '--joints', '0', '0', 'x', '0', '0', '0'],
+     "theta3 = 'x' is not a number"),
+    (['fk', '--handle', 'right', '--batch', '/nonexistent.csv'], 'cannot read'),
+    (['fk', '--handle', 'right', '--joints', *['0'] * 6, '--geometry', '/nonexistent.yaml'],
+     'geometry: cannot read'),
+    (['fk', '--handle', 'right', '--joints', *['0'] * 6, '--characteristic-length', '0'],
+     'characteristic-length'),
+])
+def test_fk_errors(argv, message, capsys):
+    code, _ = run(argv)
+    assert code == EXIT_INPUT
+    assert message in capsys.readouterr().err
+
+
+def test_batch_errors_name_the_line(tmp_path, capsys):
+    f = tmp_path / 'bad.csv'
+    f.write_text('a,b,c,d,e,f\n0,0,0,0,0,0\n0,0,0,0,0\n')
+    assert run(['fk', '--handle', 'right', '--batch', str(f)])[0] == EXIT_INPUT
+    assert 'bad.csv:3: expected 6 values, got 5' in capsys.readouterr().err
+    f.write_text('0,0,0,0,0,0\n0,0,nan,0,0,0\n')
+    assert run(['fk', '--handle', 'right', '--batch', str(f)])[0] == EXIT_INPUT
+    assert 'bad.csv:2: theta3' in capsys.readouterr().err
+    f.write_text('# only a comment\n')
+    assert run(['fk', '--handle', 'right', '--batch', str(f)])[0] == EXIT_INPUT
+    assert 'no configurations' in capsys.readouterr().err
+    f.write_bytes(b'\xff\xfe\x00\x01binary')
+    assert run(['fk', '--handle', 'right', '--batch', str(f)])[0] == EXIT_INPUT
+    assert 'not a text file' in capsys.readouterr().err
+
+
+def test_usage_errors_exit_2(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(['fk', '--handle', 'middle', '--joints', *['0'] * 6])
+    assert info.value.code == 2
+    with pytest.raises(SystemExit) as info:
+        main(['fk', '--handle', 'left'])
+    assert info.value.code == 2
+
+
+def test_poses_table_lists_every_named_pose_for_both_handles(geometry):
+    code, text = run(['poses'])
+    assert code == 0
+    for name in NAMED_POSES:
+        assert f'{name:<14}left' in text and f'{name:<14}right' in text
+    # Named poses are meant to be valid ones.
+    assert 'LIMITS' not in text.split('\n', 2)[2] and 'INTERFERENCE' not in text
+
+
+def test_check_geometry(tmp_path, capsys):
+    from sinaflex_master_kinematics.geometry import default_geometry_path
+    code, text = run(['check-geometry', default_geometry_path()])
+    assert code == 0 and 'valid' in text
+    bad = tmp_path / 'g.yaml'
+    bad.write_text('format_version: 1\n')
+    assert run(['check-geometry', str(bad)])[0] == EXIT_INPUT
+    assert 'missing key(s)' in capsys.readouterr().err
