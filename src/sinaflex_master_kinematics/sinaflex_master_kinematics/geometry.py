@@ -5,6 +5,7 @@ the node, the CLI and the analysis tools. Every length is in metres and every an
 """
 
 from dataclasses import dataclass, field
+from functools import cached_property
 import hashlib
 import json
 import math
@@ -73,6 +74,16 @@ class Geometry:
 
     def limits_array(self, joints=KINEMATIC_JOINTS):
         """Return (lower, upper) tuples of the limits of ``joints`` [rad]."""
+        if joints == KINEMATIC_JOINTS:
+            return self._kinematic_limits
+        return self._limits(joints)
+
+    @cached_property
+    def _kinematic_limits(self):
+        # Cached: the 1 kHz path checks the limits of every sample.
+        return self._limits(KINEMATIC_JOINTS)
+
+    def _limits(self, joints):
         lower = tuple(self.joint_limits_rad[j][0] for j in joints)
         upper = tuple(self.joint_limits_rad[j][1] for j in joints)
         return lower, upper

@@ -244,8 +244,10 @@ def rotation_from_quaternion(quat) -> np.ndarray:
 
 def interference_free(geometry: Geometry, q) -> np.ndarray:
     """True where the semi-parallelogram's theta2 - theta3 rule holds (bool, shape (...,))."""
-    q = np.asarray(q, dtype=float)
     lo, hi = geometry.theta2_minus_theta3_rad
+    if isinstance(q, np.ndarray) and q.ndim == 1:
+        return lo <= float(q[1]) - float(q[2]) <= hi
+    q = np.asarray(q, dtype=float)
     d = q[..., 1] - q[..., 2]
     return (d >= lo) & (d <= hi)
 
