@@ -91,7 +91,8 @@ def sym3_eigenvalues(a11, a22, a33, a12, a13, a23, xp=ARRAY_MATH):
     Smith's trigonometric solution, written with operators and ``xp`` functions
     (``ARRAY_MATH`` for arrays, ``FLOAT_MATH`` for floats) so that one formula serves the
     batches and the 1 kHz path.
-    Absolute error ~ eps * largest eigenvalue.
+    Absolute error ~ eps * largest eigenvalue, growing to ~sqrt(eps) * largest where two
+    eigenvalues nearly coincide (arccos near +-1): 1e-8 relative at worst in an index.
     """
     q = (a11 + a22 + a33) / 3.0
     off = a12 * a12 + a13 * a13 + a23 * a23

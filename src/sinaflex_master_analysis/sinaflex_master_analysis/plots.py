@@ -1,0 +1,112 @@
+"""Figures of the workspace and replay reports (matplotlib, headless Agg backend)."""
+
+import io
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+MAX_SCATTER = 25_000   # points drawn per 3-D cloud: enough to see the shape, fast to render
+
+
+def _subsample(n, rng, k=MAX_SCATTER):
+    return np.arange(n) if n <= k else np.sort(rng.choice(n, size=k, replace=False))
+
+
+def save(fig, path):
+    """Write a PNG and close the figure; returns the PNG bytes (for embedding)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format='png', dpi=110, bbox_inches='tight')
+    plt.close(fig)
+    data = buf.getvalue()
+    with open(path, 'wb') as f:
+        f.write(data)
+    return data
+
+
+def workspace_cloud(p_ee_m, title, path, seed=0):
+    """Fig 3: the EE workspace as a 3-D point cloud [mm]."""
+    idx = _subsample(len(p_ee_m), np.random.default_rng(seed))
+    p = p_ee_m[idx] * 1000.0
+    fig = plt.figure(figsize=(6.4, 5.2))
+    ax = fig.add_subplot(projection='3d')
+    ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=0.4, alpha=0.35, c='tab:blue', linewidths=0)
+    ax.set_xlabel('x [mm]')
+    ax.set_ylabel('y [mm]')
+    ax.set_zlabel('z [mm]')
+    ax.set_title(title, fontsize=10)
+    return save(fig, path)
+
+
+def index_cloud(p_ee_m, values, label, title, path, seed=0):
+    """Fig 4: the index coloured over the EE positions [mm]."""
+    idx = _subsample(len(p_ee_m), np.random.default_rng(seed))
+    p = p_ee_m[idx] * 1000.0
+    fig = plt.figure(figsize=(6.8, 5.2))
+    ax = fig.add_subplot(projection='3d')
+    sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=0.6, c=values[idx], cmap='viridis',
+                    linewidths=0, vmin=0.0, vmax=1.0)
+    fig.colorbar(sc, ax=ax, shrink=0.7, label=label)
+    ax.set_xlabel('x [mm]')
+    ax.set_ylabel('y [mm]')
+    ax.set_zlabel('z [mm]')
+    ax.set_title(title, fontsize=10)
+    return save(fig, path)
+
+
+def iso_planes(p_ee_m, values, label, path, levels=(0.2, 0.44, 0.7), tol=0.01, seed=0):
+    """Fig 5: points whose index is within ``tol`` of each level, in the X-Y, Y-Z, X-Z planes."""
+    rng = np.random.default_rng(seed)
+    p = p_ee_m * 1000.0
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    planes = (('x', 'y', 0, 1), ('y', 'z', 1, 2), ('x', 'z', 0, 2))
+    colours = plt.cm.plasma(np.linspace(0.1, 0.85, len(levels)))
+    for level, colour in zip(levels, colours):
+        sel = np.flatnonzero(np.abs(values - level) <= tol)
+        sel = sel[_subsample(len(sel), rng, 8000)]
+        for ax, (a, b, i, j) in zip(axes, planes):
+            ax.scatter(p[sel, i], p[sel, j], s=0.5, color=colour, alpha=0.6,
+                       label=f'{label} = {level:g} ± {tol:g}')
+    for ax, (a, b, _, _) in zip(axes, planes):
+        ax.set_xlabel(f'{a} [mm]')
+        ax.set_ylabel(f'{b} [mm]')
+        ax.set_aspect('equal', adjustable='datalim')
+        ax.set_title(f'{a.upper()}-{b.upper()} plane', fontsize=10)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc='lower center', ncol=len(levels), markerscale=12,
+                   frameon=False)
+    fig.subplots_adjust(bottom=0.22)
+    return save(fig, path)
+
+
+def histogram(values, label, gci, path, threshold=0.44):
+    """Histogram of an index with the GCI (its mean) and the 0.44 threshold marked."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    ax.hist(values, bins=60, range=(0, 1), color='tab:blue', alpha=0.8)
+    ax.axvline(gci, color='tab:red', lw=2, label=f'GCI (mean) = {gci:.3f}')
+    ax.axvline(threshold, color='k', ls='--', lw=1, label=f'{threshold}')
+    ax.set_xlabel(label)
+    ax.set_ylabel('grid points')
+    ax.legend()
+    return save(fig, path)
+
+
+def study_plot(values, rows, key, path):
+    """GCI, envelope and point count against one varied geometry value."""
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    axes[0].plot(values, [r['gci'] for r in rows], 'o-')
+    axes[0].set_ylabel('GCI')
+    for k, name in enumerate('xyz'):
+        axes[1].plot(values, [r['extent_mm'][k] for r in rows], 'o-', label=name)
+    axes[1].set_ylabel('envelope [mm]')
+    axes[1].legend()
+    axes[2].plot(values, [r['points'] for r in rows], 'o-')
+    axes[2].set_ylabel('points')
+    for ax in axes:
+        ax.set_xlabel(key)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return save(fig, path)

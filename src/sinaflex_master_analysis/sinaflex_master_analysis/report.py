@@ -1,0 +1,123 @@
+"""Report writing shared by the sweep and the replay: atomic JSON, NPZ and self-contained HTML.
+
+A report directory is complete only when its ``summary.json`` exists: it is written last and
+atomically (temporary file, then rename), so an interrupted run never leaves a summary that
+looks complete.
+"""
+
+import base64
+import contextlib
+import html
+import json
+import math
+import os
+import tempfile
+
+import numpy as np
+
+
+class OutputError(OSError):
+    """The output directory cannot be created or written."""
+
+
+def prepare_out_dir(path: str) -> str:
+    """Create ``path`` (and parents); remove a stale summary.json; check it is writable."""
+    try:
+        os.makedirs(path, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=path, prefix='.write-test-', delete=True)
+        probe.close()
+    except OSError as exc:
+        raise OutputError(f'cannot write to output directory {path!r}: '
+                          f'{exc.strerror or exc}') from None
+    stale = os.path.join(path, 'summary.json')
+    if os.path.exists(stale):
+        os.remove(stale)
+    return path
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f'not JSON serialisable: {type(obj).__name__}')
+
+
+def _finite(obj):
+    """Replace non-finite floats by None (JSON has no NaN or infinity)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+@contextlib.contextmanager
+def atomic_path(path: str, suffix: str = ''):
+    """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds."""
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix='.tmp-', suffix=suffix)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)   # mkstemp makes 0600; reports are meant to be shared
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def write_text_atomic(path: str, text: str) -> None:
+    """Write a text file through a temporary file and a rename."""
+    with atomic_path(path) as tmp:
+        with open(tmp, 'w', encoding='utf-8') as f:
+            f.write(text)
+
+
+def write_json_atomic(path: str, data) -> None:
+    """Write JSON (NaN/inf as null) through a temporary file and a rename."""
+    clean = _finite(json.loads(json.dumps(data, default=_json_default)))
+    write_text_atomic(path, json.dumps(clean, indent=2) + '\n')
+
+
+def write_npz(path: str, **arrays) -> None:
+    """Compressed NPZ through a temporary file and a rename."""
+    with atomic_path(path, '.npz') as tmp:
+        np.savez_compressed(tmp, **arrays)
+
+
+def img(png_bytes: bytes, alt: str) -> str:
+    """An <img> with the PNG embedded as a data URI (the page needs no other file)."""
+    data = base64.b64encode(png_bytes).decode('ascii')
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+
+
+def table(header, rows) -> str:
+    """An HTML table; cells are escaped unless they are already markup (start with '<')."""
+    def cell(v):
+        if isinstance(v, float):
+            return f'{v:.4g}'
+        s = str(v)
+        return s if s.startswith('<') else html.escape(s)
+    head = ''.join(f'<th>{html.escape(str(h))}</th>' for h in header)
+    body = ''.join('<tr>' + ''.join(f'<td>{cell(v)}</td>' for v in r) + '</tr>' for r in rows)
+    return f'<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def page(title: str, sections) -> str:
+    """A complete, self-contained HTML page from (heading, html) sections."""
+    style = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}'
+             'table{border-collapse:collapse;margin:.6em 0}td,th{border:1px solid #bbb;'
+             'padding:3px 8px;text-align:right}th{background:#eee}img{max-width:100%}'
+             'pre{background:#f6f6f6;padding:8px;overflow-x:auto}.ok{color:#080}'
+             '.bad{color:#b00}')
+    parts = [f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{html.escape(title)}'
+             f'</title><style>{style}</style></head><body><h1>{html.escape(title)}</h1>']
+    for heading, body in sections:
+        parts.append(f'<h2>{html.escape(heading)}</h2>\n{body}')
+    parts.append('</body></html>')
+    return '\n'.join(parts)

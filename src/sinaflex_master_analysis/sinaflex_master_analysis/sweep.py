@@ -1,0 +1,213 @@
+"""Synthetic workspace sweep over the joint grid (paper section IV), vectorised and chunked.
+
+The grid spans (theta1, theta2, theta3, yaw, pitch) inside the joint limits (linspace with both
+ends), roll left out by symmetry (or included with ``roll_count``), minus the configurations the
+interference rule forbids. Two facts of the kinematics make it cheap (both are tested):
+- every dexterity index is invariant under theta1 (a rigid turn about the base z axis) and
+  under roll (the last joint: no Jacobian column depends on it), so indices are computed once
+  per distinct (theta2, theta3, yaw, pitch) and gathered for every grid point;
+- positions need the full grid but no Jacobian: one FK pass in chunks.
+Memory stays bounded: the (N, 6, 6) Jacobians are never formed for the grid.
+"""
+
+from dataclasses import dataclass, field
+import time
+from typing import Callable, Dict, Optional, Tuple
+
+import numpy as np
+
+from sinaflex_master_kinematics.evaluation import evaluate
+from sinaflex_master_kinematics.kinematics import (HandleModel, assemble, joint_trig,
+                                                   pose_entries)
+
+SWEPT_JOINTS = ('theta1', 'theta2', 'theta3', 'yaw', 'pitch')
+DEFAULT_COUNTS = (11, 11, 11, 20, 21)
+MAX_POINTS_WITHOUT_FORCE = 20_000_000
+
+# Index readings the sweep computes at every point: name -> (Jacobian point, index field).
+READINGS = {
+    'manipulability': ('rcm', 'manipulability'),
+    'translational': ('rcm', 'translational_inverse_condition'),
+    'rotational': ('rcm', 'rotational_inverse_condition'),
+    'yoshikawa': ('rcm', 'yoshikawa'),
+    'manipulability_ee': ('ee', 'manipulability'),
+}
+INDEX_CHOICES = ('manipulability', 'translational', 'rotational', 'yoshikawa',
+                 'manipulability_ee')
+
+
+class GridError(ValueError):
+    """An invalid sweep grid."""
+
+
+@dataclass(frozen=True)
+class SweepGrid:
+    """Axes of the joint grid [rad]; ``roll`` is empty when roll is left out."""
+
+    theta1: np.ndarray
+    theta2: np.ndarray
+    theta3: np.ndarray
+    yaw: np.ndarray
+    pitch: np.ndarray
+    roll: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def counts(self) -> Tuple[int, ...]:
+        """Number of values per axis (theta1 ... pitch, then roll if included)."""
+        c = tuple(len(getattr(self, j)) for j in SWEPT_JOINTS)
+        return c + ((len(self.roll),) if len(self.roll) else ())
+
+    @property
+    def full_size(self) -> int:
+        """Grid points before the interference rule."""
+        return int(np.prod(self.counts))
+
+    def describe(self) -> dict:
+        """JSON-ready description: counts and ranges per axis."""
+        axes = list(SWEPT_JOINTS) + (['roll'] if len(self.roll) else [])
+        return {j: {'count': len(getattr(self, j)),
+                    'min_rad': float(getattr(self, j)[0]),
+                    'max_rad': float(getattr(self, j)[-1])} for j in axes}
+
+
+def make_grid(geometry, counts=DEFAULT_COUNTS, roll_count=0, force=False) -> SweepGrid:
+    """Grid over the joint limits with ``counts`` values per swept joint (both ends included)."""
+    counts = tuple(counts)
+    if len(counts) != 5:
+        raise GridError(f'--grid needs 5 counts (theta1 theta2 theta3 yaw pitch), got '
+                        f'{len(counts)}')
+    for name, n in zip(SWEPT_JOINTS, counts):
+        if int(n) != n or n < 1:
+            raise GridError(f'grid count for {name} must be a positive integer, got {n}')
+    if int(roll_count) != roll_count or roll_count < 0:
+        raise GridError(f'roll count must be >= 0, got {roll_count}')
+    total = int(np.prod(counts)) * max(1, roll_count)
+    if total > MAX_POINTS_WITHOUT_FORCE and not force:
+        raise GridError(f'grid of {total:,} points exceeds {MAX_POINTS_WITHOUT_FORCE:,}; '
+                        f'pass --force to run it anyway')
+
+    def axis(joint, n):
+        lo, hi = geometry.joint_limits_rad[joint]
+        return np.linspace(lo, hi, int(n)) if n > 1 else np.array([0.5 * (lo + hi)])
+    axes = [axis(j, n) for j, n in zip(SWEPT_JOINTS, counts)]
+    roll = axis('roll', roll_count) if roll_count else np.zeros(0)
+    return SweepGrid(*axes, roll=roll)
+
+
+@dataclass
+class SweepResult:
+    """Every valid grid point: joints, positions and all index readings."""
+
+    handle: str
+    grid: SweepGrid
+    q: np.ndarray                    # (N, 5) or (N, 6) joint values [rad]
+    p_ee_m: np.ndarray               # (N, 3)
+    p_rcm_m: np.ndarray              # (N, 3)
+    readings: Dict[str, np.ndarray]  # name -> (N,)
+    removed_by_interference: int
+    characteristic_length_m: float
+    elapsed_s: float
+
+
+def _valid_pairs(geometry, grid):
+    lo, hi = geometry.theta2_minus_theta3_rad
+    d = grid.theta2[:, None] - grid.theta3[None, :]
+    return (d >= lo) & (d <= hi)          # (n2, n3)
+
+
+def _index_tables(model, grid, characteristic_length_m):
+    """Every reading per (theta2, theta3, yaw, pitch), computed at theta1 = roll = 0."""
+    t2, t3, y, p = np.meshgrid(grid.theta2, grid.theta3, grid.yaw, grid.pitch, indexing='ij')
+    q = np.stack([np.zeros(t2.size), t2.ravel(), t3.ravel(), y.ravel(), p.ravel(),
+                  np.zeros(t2.size)], axis=1)
+    tables = {}
+    for point in ('rcm', 'ee'):
+        st = evaluate(model, q, index_point=point, keep_jacobians=False,
+                      characteristic_length_m=characteristic_length_m)
+        for name, (pt, fld) in READINGS.items():
+            if pt == point:
+                tables[name] = getattr(st.indices, fld).reshape(t2.shape)
+    return tables
+
+
+def _grid_points(grid, pairs):
+    """Flat C-order indices of the valid points and the 6-D shape they index."""
+    n1, n2, n3, ny, npch = (len(getattr(grid, j)) for j in SWEPT_JOINTS)
+    shape = (n1, n2, n3, ny, npch, max(1, len(grid.roll)))
+    valid = np.broadcast_to(pairs[None, :, :, None, None, None], shape)
+    return np.flatnonzero(valid), shape
+
+
+def _chunk_joints(grid, flat_chunk, shape):
+    axes = [grid.theta1, grid.theta2, grid.theta3, grid.yaw, grid.pitch,
+            grid.roll if len(grid.roll) else np.zeros(1)]
+    sub = np.unravel_index(flat_chunk, shape)
+    return sub, np.stack([axes[k][sub[k]] for k in range(6)], axis=1)
+
+
+def _iter_chunks(model, grid, chunk):
+    """Yield (n_valid, slice, grid subscripts, q (n, 6), p_rcm, p_ee) chunk by chunk."""
+    flat, shape = _grid_points(grid, _valid_pairs(model.geometry, grid))
+    for start in range(0, max(flat.size, 1), chunk):
+        sl = slice(start, min(start + chunk, flat.size))
+        sub, qc = _chunk_joints(grid, flat[sl], shape)
+        c, s = joint_trig(qc)
+        _, rcm, ee = pose_entries(model, c, s)
+        yield flat.size, sl, sub, qc, assemble(rcm, (3,)), assemble(ee, (3,))
+
+
+def grid_positions(model: HandleModel, grid: SweepGrid, chunk: int = 65536):
+    """EE and RCM positions [m] of every valid grid point (no Jacobians): (N, 3) each."""
+    p_ee = p_rcm = None
+    for n, sl, _, _, rcm, ee in _iter_chunks(model, grid, chunk):
+        if p_ee is None:
+            p_ee, p_rcm = np.empty((n, 3)), np.empty((n, 3))
+        p_rcm[sl], p_ee[sl] = rcm, ee
+    return p_ee, p_rcm
+
+
+def run_sweep(model: HandleModel, grid: SweepGrid, *, characteristic_length_m: float = 1.0,
+              chunk: int = 65536,
+              progress: Optional[Callable[[int], None]] = None) -> SweepResult:
+    """Sweep ``grid`` for one handle; ``progress(n)`` is called as points are done."""
+    t0 = time.perf_counter()
+    tables = _index_tables(model, grid, characteristic_length_m)
+    with_roll = len(grid.roll) > 0
+    q = p_ee = p_rcm = None
+    readings = {}
+    for n, sl, sub, qc, rcm, ee in _iter_chunks(model, grid, chunk):
+        if q is None:
+            q = np.empty((n, 6 if with_roll else 5))
+            p_ee, p_rcm = np.empty((n, 3)), np.empty((n, 3))
+            readings = {name: np.empty(n) for name in tables}
+        q[sl] = qc if with_roll else qc[:, :5]
+        p_rcm[sl], p_ee[sl] = rcm, ee
+        for name, table in tables.items():
+            readings[name][sl] = table[sub[1], sub[2], sub[3], sub[4]]
+        if progress is not None:
+            progress(sl.stop - sl.start)
+    return SweepResult(model.name, grid, q, p_ee, p_rcm, readings,
+                       removed_by_interference=int(grid.full_size - q.shape[0]),
+                       characteristic_length_m=float(characteristic_length_m),
+                       elapsed_s=time.perf_counter() - t0)
+
+
+def index_statistics(values: np.ndarray, threshold: float = 0.44) -> dict:
+    """GCI (the mean, paper eq 7), extremes, quantiles and the fraction above ``threshold``."""
+    v = np.asarray(values, dtype=float)
+    qs = (0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99)
+    return {
+        'gci': float(v.mean()),
+        'min': float(v.min()),
+        'max': float(v.max()),
+        'quantiles': {f'p{int(round(100 * k)):02d}': float(x)
+                      for k, x in zip(qs, np.quantile(v, qs))},
+        'fraction_above_0_44': float((v > threshold).mean()),
+    }
+
+
+def envelope(points_m: np.ndarray) -> dict:
+    """Axis-aligned bounding box of points [m] and its extent [mm]."""
+    lo, hi = points_m.min(axis=0), points_m.max(axis=0)
+    return {'extent_mm': [float(v) for v in (hi - lo) * 1000.0],
+            'bounding_box_m': {'min': [float(v) for v in lo], 'max': [float(v) for v in hi]}}
