@@ -1,0 +1,167 @@
+"""Console simulator: motor and encoder JointStates of both handles from a smooth trajectory.
+
+Each joint follows a sum of two sines inside its limits (a Lissajous figure, different per
+joint and per handle), so the handle moves smoothly through the workspace. Raw readings go
+through the inverse of the geometry's transmissions, as a real driver would report them.
+
+Fault injection (parameters, all off by default), for tests and demos:
+  nan_burst_period_s / nan_burst_length  every period, `length` encoder samples carry a NaN
+  drop_probability                       each message is dropped with this probability
+  encoder_delay_s                        encoder stamps lag the motor stamps by this much
+  silent_handle / silent_after_s         that handle's drivers stop publishing after t
+"""
+
+import math
+import random
+import sys
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+
+from . import conversions
+from .geometry import ENCODER_JOINTS, MOTOR_JOINTS, GeometryError, load_geometry
+
+
+def trajectory(geometry, handle: str, t: float):
+    """Joint angles [rad] of ``handle`` at time t [s]: dict joint -> value, inside limits."""
+    phase = 0.0 if handle == 'right' else 1.3
+    out = {}
+    for k, joint in enumerate(MOTOR_JOINTS + ENCODER_JOINTS):
+        lo, hi = geometry.joint_limits_rad[joint]
+        mid, amp = 0.5 * (lo + hi), 0.45 * (hi - lo)
+        w1, w2 = 0.21 + 0.07 * k, 0.53 + 0.05 * k
+        s = 0.7 * math.sin(w1 * t + phase + k) + 0.3 * math.sin(w2 * t + 2 * k)
+        out[joint] = mid + amp * s
+    # Keep the parallelogram inside its interference rule (the sum above may not).
+    lo, hi = geometry.theta2_minus_theta3_rad
+    d = out['theta2'] - out['theta3']
+    if not lo <= d <= hi:
+        out['theta2'] = out['theta3'] + min(max(d, lo + 1e-6), hi - 1e-6)
+        t2lo, t2hi = geometry.joint_limits_rad['theta2']
+        out['theta2'] = min(max(out['theta2'], t2lo), t2hi)
+    return out
+
+
+class ConsoleSimulator(Node):
+    """Publishes {handle}/motor/joint_states and {handle}/encoder/joint_states."""
+
+    def __init__(self, **kwargs):
+        super().__init__('sinaflex_console_simulator', **kwargs)
+
+        def d(name, value, description, lo=None, hi=None):
+            kw = dict(description=description)
+            if lo is not None:
+                kw['floating_point_range'] = [FloatingPointRange(from_value=lo, to_value=hi,
+                                                                 step=0.0)]
+            self.declare_parameter(name, value, ParameterDescriptor(**kw))
+        d('geometry_file', '', 'geometry YAML; empty = the installed default')
+        d('handles', ['left', 'right'], 'handles to simulate')
+        d('rate_hz', 1000.0, 'samples per second per stream [Hz]', 1.0, 10000.0)
+        d('reliable', False, 'publish reliable instead of sensor-data (best effort) QoS')
+        d('nan_burst_period_s', 0.0, 'inject a NaN burst this often [s]; 0 = never',
+          0.0, 3600.0)
+        d('nan_burst_length', 5, 'encoder samples per NaN burst')
+        d('drop_probability', 0.0, 'probability of dropping each message', 0.0, 1.0)
+        d('encoder_delay_s', 0.0, 'encoder stamps lag the motor ones by this [s]', 0.0, 10.0)
+        d('silent_handle', '', 'this handle goes silent after silent_after_s ("" = none)')
+        d('silent_after_s', 1.0, 'when the silent handle stops [s]', 0.0, 3600.0)
+        d('duration_s', 0.0, 'stop after this long [s]; 0 = run until stopped', 0.0, 1e6)
+        d('seed', 0, 'random seed of the fault injection')
+        g = self.get_parameter
+        try:
+            self.geometry = load_geometry(g('geometry_file').value or None)
+        except GeometryError as exc:
+            raise SystemExit(f'console_simulator: {exc}') from None
+        self.handles = list(g('handles').value)
+        self.rate = g('rate_hz').value
+        self.nan_period = g('nan_burst_period_s').value
+        self.nan_length = int(g('nan_burst_length').value)
+        self.drop_p = g('drop_probability').value
+        self.delay_ns = int(g('encoder_delay_s').value * 1e9)
+        self.silent = g('silent_handle').value
+        self.silent_after = g('silent_after_s').value
+        self.duration = g('duration_s').value
+        self.rng = random.Random(g('seed').value)
+        if g('reliable').value:
+            qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST)
+        else:
+            qos = qos_profile_sensor_data
+        self.pubs = {(h, s): self.create_publisher(JointState, f'{h}/{s}/joint_states', qos)
+                     for h in self.handles for s in ('motor', 'encoder')}
+        self.sent = 0
+        self.dropped = 0
+        self.t0 = self.get_clock().now().nanoseconds
+        self.tick = 0
+        self.nan_left = 0
+        self.timer = self.create_timer(1.0 / self.rate, self._step)
+        self.get_logger().info(f'simulating {", ".join(self.handles)} at {self.rate:g} Hz per '
+                               f'stream')
+
+    def _publish(self, key, msg):
+        if self.drop_p and self.rng.random() < self.drop_p:
+            self.dropped += 1
+            return
+        self.pubs[key].publish(msg)
+        self.sent += 1
+
+    def _step(self):
+        now = self.get_clock().now().nanoseconds
+        t = (now - self.t0) * 1e-9
+        if self.duration and t > self.duration:
+            raise SystemExit(0)
+        self.tick += 1
+        if self.nan_period and self.tick % max(1, int(self.nan_period * self.rate)) == 0:
+            self.nan_left = self.nan_length
+        for h in self.handles:
+            if h == self.silent and t > self.silent_after:
+                continue
+            q = trajectory(self.geometry, h, t)
+            motor = [self.geometry.motor_transmissions[j].to_raw(q[j]) for j in MOTOR_JOINTS]
+            enc = [self.geometry.encoder_transmissions[j].to_raw(q[j]) for j in ENCODER_JOINTS]
+            if self.nan_left > 0:
+                enc[1] = float('nan')
+            self._publish((h, 'motor'), conversions.make_joint_state(now, MOTOR_JOINTS, motor))
+            self._publish((h, 'encoder'), conversions.make_joint_state(
+                now - self.delay_ns, ENCODER_JOINTS, enc))
+        if self.nan_left > 0:
+            self.nan_left -= 1
+
+
+def main(args=None):
+    """Console script: ``console_simulator [--ros-args -p rate_hz:=1000.0 ...]``."""
+    argv = sys.argv if args is None else args
+    if '-h' in argv[1:] or '--help' in argv[1:]:
+        print(__doc__ + '\nusage: console_simulator [--ros-args -p name:=value ...]')
+        return 0
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    try:
+        node = ConsoleSimulator()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+        if not isinstance(exc.code, int):
+            print(exc, file=sys.stderr)
+    finally:
+        if node is not None:
+            # stderr, not the logger: after Ctrl-C the context (and /rosout) is gone.
+            print(f'console_simulator: sent {node.sent} messages, dropped {node.dropped}',
+                  file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

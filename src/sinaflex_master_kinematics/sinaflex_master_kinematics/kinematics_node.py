@@ -1,0 +1,476 @@
+"""Live kinematics of both handles: JointState in; poses, Jacobians and dexterity out.
+
+A thin adapter: messages -> plain values (conversions) -> validation and pairing (pairing) ->
+kinematics (evaluation) -> messages. Nothing here computes kinematics.
+
+Topics per handle H (defaults; names are parameters):
+  in   H/motor/joint_states, H/encoder/joint_states          sensor_msgs/JointState
+  out  H/measured_cp, H/rcm/measured_cp                       geometry_msgs/PoseStamped
+       H/jacobian                                             std_msgs/Float64MultiArray
+       H/kinematics                                           sinaflex_master_msgs/HandleKinematics
+       H/dexterity                                            sinaflex_master_msgs/Dexterity
+       H/gripper/measured_js                                  sensor_msgs/JointState
+  also /diagnostics (1 Hz), handles/markers (low rate), compute_kinematics (service).
+"""
+
+import math
+import sys
+import time
+from collections import Counter
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+from sensor_msgs.msg import JointState
+from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
+from sinaflex_master_msgs.srv import ComputeKinematics
+from std_msgs.msg import Float64MultiArray, Header
+from geometry_msgs.msg import PoseStamped
+from visualization_msgs.msg import MarkerArray
+
+from . import conversions
+from .evaluation import evaluate
+from .geometry import GeometryError, load_geometry
+from .kinematics import HandleModel, link_points
+from .pairing import (NOTE_REASONS, OUT_OF_LIMITS, POLICIES, REJECTION_REASONS, HandlePairer,
+                      PairedSample, Rejection, validate_sample)
+
+OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
+SINGULARITY_INDICES = ('manipulability', 'translational', 'rotational')
+_INDEX_FIELD = {'manipulability': 'manipulability',
+                'translational': 'translational_inverse_condition',
+                'rotational': 'rotational_inverse_condition'}
+
+
+def _float_range(lo, hi):
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+class HandleChannel:
+    """Runtime state of one handle: pairing, counters, hysteresis, publishers."""
+
+    def __init__(self, name, model, pairer):
+        self.name = name
+        self.model = model
+        self.pairer = pairer
+        self.rejected = Counter()
+        self.noted = Counter()
+        self.received = Counter()
+        self.published = 0
+        self.last_skew_ns = None
+        self.last_input_monotonic = {'motor': None, 'encoder': None}
+        self.stale = False
+        self.near_singular = False
+        self.last_state = None
+        self.last_out_of_limits = False
+        self.rate_window = (time.monotonic(), Counter(), 0)
+        self.publishers = {}
+
+
+class KinematicsNode(Node):
+    """One node for both handles (see the module doc for topics)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('sinaflex_kinematics', **kwargs)
+        self._declare_parameters()
+        p = self._params()
+        try:
+            self.geometry = load_geometry(p['geometry_file'] or None)
+        except GeometryError as exc:
+            raise SystemExit(f'kinematics_node: {exc}') from None
+        unknown = [h for h in p['handles'] if h not in self.geometry.handles]
+        if unknown:
+            raise SystemExit(f'kinematics_node: handles {unknown} are not in the geometry '
+                             f'(it defines {list(self.geometry.handles)})')
+        if p['pairing_policy'] not in POLICIES:
+            raise SystemExit(f'kinematics_node: pairing_policy must be one of {POLICIES}')
+        self.p = p
+        self.started = time.monotonic()
+        in_qos = self._input_qos(p)
+        out_qos = QoSProfile(depth=p['output_depth'], reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST,
+                             durability=DurabilityPolicy.VOLATILE)
+        self.channels = {}
+        for h in p['handles']:
+            ch = HandleChannel(h, HandleModel.from_geometry(self.geometry, h),
+                               HandlePairer(p['pairing_policy'],
+                                            int(round(p['max_skew_s'] * 1e9))))
+            topic = p['topic_prefix_format'].format(handle=h)
+            for stream in ('motor', 'encoder'):
+                self.create_subscription(
+                    JointState, f'{topic}/{stream}/joint_states',
+                    lambda msg, ch=ch, stream=stream: self._on_joint_state(ch, stream, msg),
+                    in_qos)
+            ch.publishers = {
+                'cp': self.create_publisher(PoseStamped, f'{topic}/measured_cp', out_qos),
+                'rcm_cp': self.create_publisher(PoseStamped, f'{topic}/rcm/measured_cp',
+                                                out_qos),
+                'jacobian': self.create_publisher(Float64MultiArray, f'{topic}/jacobian',
+                                                  out_qos),
+                'kinematics': self.create_publisher(HandleKinematics, f'{topic}/kinematics',
+                                                    out_qos),
+                'dexterity': self.create_publisher(Dexterity, f'{topic}/dexterity', out_qos),
+                'gripper': self.create_publisher(JointState, f'{topic}/gripper/measured_js',
+                                                 out_qos),
+            }
+            self.channels[h] = ch
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.marker_pub = self.create_publisher(MarkerArray, 'handles/markers', 1)
+        self.create_service(ComputeKinematics, 'compute_kinematics', self._on_compute)
+        self.create_timer(1.0 / p['diagnostics_rate_hz'], self._publish_diagnostics)
+        self.create_timer(min(0.05, p['input_deadline_s'] / 4.0), self._check_stale)
+        if p['markers_rate_hz'] > 0:
+            self.create_timer(1.0 / p['markers_rate_hz'], self._publish_markers)
+        if p['pairing_policy'] == 'timer':
+            self.create_timer(1.0 / p['timer_rate_hz'], self._on_timer)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(
+            f"kinematics for {', '.join(self.channels)} (geometry {self.geometry.source}, "
+            f"sha256 {self.geometry.sha256()[:12]}), pairing {p['pairing_policy']}, "
+            f"max skew {p['max_skew_s'] * 1e3:.1f} ms, inputs {p['input_qos']}")
+
+    # --- parameters -----------------------------------------------------------------------
+    def _declare_parameters(self):
+        def d(name, value, description, read_only=False, float_range=None, int_range=None,
+              type_=None):
+            kw = dict(description=description, read_only=read_only)
+            if float_range:
+                kw['floating_point_range'] = _float_range(*float_range)
+            if int_range:
+                kw['integer_range'] = [IntegerRange(from_value=int_range[0],
+                                                    to_value=int_range[1], step=1)]
+            if type_ is not None:
+                kw['type'] = type_
+            self.declare_parameter(name, value, ParameterDescriptor(**kw))
+        d('geometry_file', '', 'geometry YAML; empty = the installed default', read_only=True)
+        d('handles', ['left', 'right'], 'handles to serve', read_only=True,
+          type_=ParameterType.PARAMETER_STRING_ARRAY)
+        d('topic_prefix_format', '{handle}', 'topic namespace of a handle ({handle} is '
+          'replaced by its name)', read_only=True)
+        d('base_frame', 'console_base', 'frame_id of every output (the base frame)')
+        d('pairing_policy', 'on_any', 'compute on_any new sample, on_motor, on_encoder, or '
+          'at a fixed rate (timer)', read_only=True)
+        d('timer_rate_hz', 1000.0, 'output rate of the timer policy [Hz]', read_only=True,
+          float_range=(1.0, 5000.0))
+        d('max_skew_s', 0.02, 'largest motor/encoder stamp difference that is paired [s]',
+          float_range=(0.0, 1.0))
+        d('input_qos', 'sensor_data', 'input QoS: sensor_data (best effort) or reliable',
+          read_only=True)
+        d('input_depth', 10, 'input queue depth', read_only=True, int_range=(1, 1000))
+        d('output_depth', 10, 'output queue depth (reliable, keep last)', read_only=True,
+          int_range=(1, 1000))
+        d('input_deadline_s', 0.1, 'a stream silent for longer marks its handle stale [s]',
+          float_range=(0.005, 60.0))
+        d('singularity_index', 'translational', 'index watched for the near-singularity '
+          'warning: manipulability (full J), translational or rotational')
+        d('singularity_enter_threshold', 0.10, 'near-singular when the index drops below',
+          float_range=(0.0, 1.0))
+        d('singularity_leave_threshold', 0.15, 'no longer near-singular above (> enter)',
+          float_range=(0.0, 1.0))
+        d('characteristic_length_m', 1.0, 'linear rows divided by this length for the '
+          'full-J index [m]', float_range=(1e-6, 100.0))
+        d('diagnostics_rate_hz', 1.0, '/diagnostics rate [Hz]', read_only=True,
+          float_range=(0.1, 100.0))
+        d('markers_rate_hz', 10.0, 'handles/markers rate [Hz]; 0 = off', read_only=True,
+          float_range=(0.0, 100.0))
+        d('log_throttle_s', 2.0, 'minimum period of repeated warnings [s]',
+          float_range=(0.0, 3600.0))
+
+    def _params(self):
+        names = ['geometry_file', 'handles', 'topic_prefix_format', 'base_frame',
+                 'pairing_policy', 'timer_rate_hz', 'max_skew_s', 'input_qos', 'input_depth',
+                 'output_depth', 'input_deadline_s', 'singularity_index',
+                 'singularity_enter_threshold', 'singularity_leave_threshold',
+                 'characteristic_length_m', 'diagnostics_rate_hz', 'markers_rate_hz',
+                 'log_throttle_s']
+        p = {n: self.get_parameter(n).value for n in names}
+        self._check_params(p)
+        return p
+
+    @staticmethod
+    def _check_params(p):
+        if p['singularity_index'] not in SINGULARITY_INDICES:
+            raise SystemExit(f'kinematics_node: singularity_index must be one of '
+                             f'{SINGULARITY_INDICES}')
+        if not p['singularity_leave_threshold'] > p['singularity_enter_threshold']:
+            raise SystemExit('kinematics_node: singularity_leave_threshold must be greater '
+                             'than singularity_enter_threshold')
+        if p['input_qos'] not in ('sensor_data', 'reliable'):
+            raise SystemExit("kinematics_node: input_qos must be 'sensor_data' or 'reliable'")
+
+    def _on_set_parameters(self, params):
+        new = dict(self.p)
+        for prm in params:
+            new[prm.name] = prm.value
+        try:
+            self._check_params(new)
+        except SystemExit as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.p = new
+        for ch in self.channels.values():
+            ch.pairer.max_skew_ns = int(round(new['max_skew_s'] * 1e9))
+        return SetParametersResult(successful=True)
+
+    @staticmethod
+    def _input_qos(p):
+        # Sensor data by default: a late joint sample is worth less than the next one.
+        # Deadline QoS is not requested: a finite requested deadline is incompatible with a
+        # driver offering the default (infinite) one and would silently cut it off; the
+        # node measures the silence itself (input_deadline_s).
+        if p['input_qos'] == 'reliable':
+            return QoSProfile(depth=p['input_depth'], reliability=ReliabilityPolicy.RELIABLE,
+                              history=HistoryPolicy.KEEP_LAST)
+        qos = QoSProfile(depth=p['input_depth'])
+        qos.reliability = qos_profile_sensor_data.reliability
+        qos.history = HistoryPolicy.KEEP_LAST
+        qos.durability = qos_profile_sensor_data.durability
+        return qos
+
+    # --- inputs ---------------------------------------------------------------------------
+    def _reject(self, ch, stream, rejection: Rejection):
+        ch.rejected[rejection.reason] += 1
+        self.get_logger().warn(f'{ch.name} {stream}: rejected ({rejection.reason}): '
+                               f'{rejection.detail}',
+                               throttle_duration_sec=self.p['log_throttle_s'])
+
+    def _on_joint_state(self, ch, stream, msg):
+        ch.received[stream] += 1
+        ch.last_input_monotonic[stream] = time.monotonic()
+        try:
+            stamp, names, positions = conversions.joint_state_values(msg)
+            sample = validate_sample(self.geometry, stream, stamp, names, positions)
+        except (TypeError, ValueError) as exc:   # malformed beyond the documented reasons
+            self._reject(ch, stream, Rejection('malformed', str(exc)))
+            return
+        if isinstance(sample, Rejection):
+            self._reject(ch, stream, sample)
+            return
+        for note in sample.notes:
+            ch.noted[note] += 1
+        result = ch.pairer.offer(sample)
+        self._handle_pair_result(ch, stream, result)
+
+    def _on_timer(self):
+        for ch in self.channels.values():
+            self._handle_pair_result(ch, 'timer', ch.pairer.pair())
+
+    def _handle_pair_result(self, ch, stream, result):
+        if isinstance(result, Rejection):
+            self._reject(ch, stream, result)
+            if result.reason == 'skew_too_large':
+                m, e = ch.pairer.latest['motor'], ch.pairer.latest['encoder']
+                ch.last_skew_ns = abs(m.stamp_ns - e.stamp_ns)
+        elif isinstance(result, PairedSample):
+            ch.last_skew_ns = result.skew_ns
+            self._compute_and_publish(ch, result)
+
+    # --- outputs --------------------------------------------------------------------------
+    def _compute_and_publish(self, ch, paired: PairedSample):
+        state = evaluate(ch.model, np.array(paired.q),
+                         characteristic_length_m=self.p['characteristic_length_m'])
+        g_lo, g_hi = self.geometry.joint_limits_rad['gripper']
+        within = bool(state.within_limits) and g_lo <= paired.gripper_rad <= g_hi
+        outputs = (state.R_base_ee, state.p_base_rcm_m, state.p_base_ee_m,
+                   state.jacobian_rcm_world, state.jacobian_ee_world)
+        if not all(np.isfinite(a).all() for a in outputs):
+            self._reject(ch, 'output', Rejection('non_finite_output', 'kinematics gave a '
+                                                 'non-finite value; not published'))
+            return
+        if not within:
+            ch.noted[OUT_OF_LIMITS] += 1
+            self.get_logger().warn(f'{ch.name}: joints outside their limits '
+                                   f'(q = {np.round(paired.q, 4).tolist()}, gripper '
+                                   f'{paired.gripper_rad:.4f}); published with '
+                                   f'within_limits = false',
+                                   throttle_duration_sec=self.p['log_throttle_s'])
+        ch.last_out_of_limits = not within
+        value = float(getattr(state.indices, _INDEX_FIELD[self.p['singularity_index']]))
+        if not ch.near_singular and value < self.p['singularity_enter_threshold']:
+            ch.near_singular = True
+            self.get_logger().warn(f'{ch.name}: near a singularity ({self.p["singularity_index"]}'
+                                   f' {value:.3f} < {self.p["singularity_enter_threshold"]})')
+        elif ch.near_singular and value > self.p['singularity_leave_threshold']:
+            ch.near_singular = False
+            self.get_logger().info(f'{ch.name}: left the singularity region ({value:.3f})')
+        header = Header(stamp=conversions.ns_to_stamp(paired.stamp_ns),
+                        frame_id=self.p['base_frame'])
+        pubs = ch.publishers
+        pubs['cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
+                                                    state.p_base_ee_m))
+        pubs['rcm_cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
+                                                        state.p_base_rcm_m))
+        pubs['jacobian'].publish(conversions.jacobian_array(state.jacobian_rcm_world))
+        kin = conversions.handle_kinematics(header, ch.name, state, paired.gripper_rad,
+                                            ch.near_singular)
+        kin.within_limits = within
+        pubs['kinematics'].publish(kin)
+        pubs['dexterity'].publish(conversions.dexterity(header, ch.name, state,
+                                                        ch.near_singular, within))
+        pubs['gripper'].publish(conversions.gripper_joint_state(header, ch.name,
+                                                                paired.gripper_rad))
+        ch.published += 1
+        ch.last_state = state
+
+    def _publish_markers(self):
+        markers = MarkerArray()
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.p['base_frame'])
+        for i, ch in enumerate(self.channels.values()):
+            if ch.last_state is not None:
+                pts = link_points(ch.model, ch.last_state.q)
+                markers.markers.extend(conversions.handle_markers(header, ch.name, pts, 2 * i))
+        if markers.markers:
+            self.marker_pub.publish(markers)
+
+    def _on_compute(self, request, response):
+        q = np.array(request.joint_positions, dtype=float)
+        ch = self.channels.get(request.handle)
+        if ch is None:
+            response.success = False
+            response.message = (f'unknown handle {request.handle!r} (serving '
+                                f'{", ".join(self.channels)})')
+            return response
+        if not (np.isfinite(q).all() and math.isfinite(request.gripper_position)):
+            response.success = False
+            response.message = 'joint_positions and gripper_position must be finite'
+            return response
+        state = evaluate(ch.model, q, characteristic_length_m=self.p['characteristic_length_m'])
+        header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.p['base_frame'])
+        response.kinematics = conversions.handle_kinematics(header, ch.name, state,
+                                                            request.gripper_position, False)
+        response.success = True
+        return response
+
+    # --- health ---------------------------------------------------------------------------
+    def _silence_s(self, ch, stream=None):
+        """Seconds since the last input of a stream (of the quieter one when None).
+
+        Before the first sample the node's start counts as the last input, so a handle is
+        stale only once a driver has been silent for the whole deadline.
+        """
+        now = time.monotonic()
+        streams = [stream] if stream else list(ch.last_input_monotonic)
+        return max(now - (ch.last_input_monotonic[s] or self.started) for s in streams)
+
+    def _check_stale(self):
+        for ch in self.channels.values():
+            silent = self._silence_s(ch)
+            stale = silent > self.p['input_deadline_s']
+            if stale and not ch.stale:
+                waiting = [s for s in ch.last_input_monotonic
+                           if self._silence_s(ch, s) > self.p['input_deadline_s']]
+                self.get_logger().error(f'{ch.name}: stale, no {"/".join(waiting)} input for '
+                                        f'{silent:.3f} s (deadline '
+                                        f'{self.p["input_deadline_s"]} s)')
+                ch.stale = True
+                self._publish_diagnostics()
+            elif not stale and ch.stale:
+                self.get_logger().info(f'{ch.name}: inputs back')
+                ch.stale = False
+                self._publish_diagnostics()
+
+    def _publish_diagnostics(self):
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        now = time.monotonic()
+        for ch in self.channels.values():
+            t0, rx0, pub0 = ch.rate_window
+            dt = max(now - t0, 1e-6)
+            values = {
+                'motor_rate_hz': f"{(ch.received['motor'] - rx0['motor']) / dt:.1f}",
+                'encoder_rate_hz': f"{(ch.received['encoder'] - rx0['encoder']) / dt:.1f}",
+                'output_rate_hz': f'{(ch.published - pub0) / dt:.1f}',
+                'received_motor': ch.received['motor'],
+                'received_encoder': ch.received['encoder'],
+                'published': ch.published,
+                'last_skew_ms': ('n/a' if ch.last_skew_ns is None
+                                 else f'{ch.last_skew_ns / 1e6:.3f}'),
+                'time_since_last_motor_s': f"{self._silence_s(ch, 'motor'):.3f}",
+                'time_since_last_encoder_s': f"{self._silence_s(ch, 'encoder'):.3f}",
+                'near_singular': ch.near_singular,
+                'stale': ch.stale,
+            }
+            for reason in REJECTION_REASONS + ('malformed', 'non_finite_output'):
+                values[f'rejected_{reason}'] = ch.rejected[reason]
+            for note in NOTE_REASONS:
+                values[f'noted_{note}'] = ch.noted[note]
+            if ch.last_state is not None:
+                idx = ch.last_state.indices
+                values['manipulability'] = f'{float(idx.manipulability):.4f}'
+                values['translational_inverse_condition'] = \
+                    f'{float(idx.translational_inverse_condition):.4f}'
+            ch.rate_window = (now, Counter(ch.received), ch.published)
+            level, message = self._health(ch)
+            arr.status.append(conversions.diagnostic_status(
+                f'sinaflex_kinematics: {ch.name} handle', level, message, values))
+        self.diag_pub.publish(arr)
+
+    def _health(self, ch):
+        if ch.stale:
+            return ERROR, 'stale: a driver is silent'
+        if ch.published == 0:
+            rejected = sum(ch.rejected.values())
+            if rejected:
+                return ERROR, f'no output: all {rejected} inputs rejected so far'
+            return WARN, 'waiting for both motor and encoder samples'
+        problems = []
+        if ch.near_singular:
+            problems.append('near singularity')
+        if ch.last_out_of_limits:
+            problems.append('joints out of limits')
+        if sum(ch.rejected.values()):
+            problems.append('rejected: ' + ', '.join(f'{k} {v}' for k, v in
+                                                     sorted(ch.rejected.items())))
+        return (WARN, '; '.join(problems)) if problems else (OK, 'ok')
+
+
+def main(args=None):
+    """Console script: ``kinematics_node [--executor single|events] [--ros-args ...]``."""
+    argv = sys.argv if args is None else args
+    from rclpy.utilities import remove_ros_args
+    own = remove_ros_args(argv)[1:]
+    executor_kind = 'single'
+    if '--executor' in own:
+        i = own.index('--executor')
+        executor_kind = own[i + 1] if i + 1 < len(own) else ''
+    if executor_kind not in ('single', 'events') or any(
+            a not in ('--executor', executor_kind) for a in own):
+        if '-h' in own or '--help' in own:
+            print(__doc__ + '\nusage: kinematics_node [--executor single|events] '
+                  '[--ros-args -p name:=value ...]')
+            return 0
+        print(f'kinematics_node: unknown arguments {own} (usage: kinematics_node '
+              f'[--executor single|events] [--ros-args ...])', file=sys.stderr)
+        return 2
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = KinematicsNode()
+        if executor_kind == 'events':
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # spin_once in a loop: EventsExecutor.spin() hangs with these wheels (rclpy 7.1.6).
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SystemExit as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

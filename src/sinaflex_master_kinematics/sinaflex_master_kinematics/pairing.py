@@ -1,0 +1,152 @@
+"""Validation of driver samples and motor/encoder pairing (pure; never imports rclpy).
+
+One implementation serves the live node and the bag replay, so that a recorded session is
+recomputed exactly as it was computed live.
+
+A *sample* is what a sensor_msgs/JointState carries, as plain values: a stamp [ns], joint
+names and positions. ``validate_sample`` turns it into joint angles through the geometry's
+transmissions or rejects it with a reason. ``HandlePairer`` keeps the latest valid sample of
+each stream of one handle and emits a paired configuration when the policy says so.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Dict, Optional, Sequence, Tuple
+
+from .geometry import ENCODER_JOINTS, MOTOR_JOINTS, Geometry
+
+# Rejection reasons (the keys of the diagnostics' counters).
+NON_FINITE = 'non_finite_position'
+MISSING_JOINT = 'missing_joint'
+DUPLICATE_JOINT = 'duplicate_joint_name'
+LENGTH_MISMATCH = 'length_mismatch'
+ZERO_STAMP = 'zero_stamp'
+STAMP_BACKWARDS = 'stamp_backwards'
+SKEW = 'skew_too_large'
+REJECTION_REASONS = (NON_FINITE, MISSING_JOINT, DUPLICATE_JOINT, LENGTH_MISMATCH, ZERO_STAMP,
+                     STAMP_BACKWARDS, SKEW)
+# Noted but not rejections: the sample is used.
+UNKNOWN_JOINT = 'unknown_joint_ignored'
+OUT_OF_LIMITS = 'out_of_limits'
+NOTE_REASONS = (UNKNOWN_JOINT, OUT_OF_LIMITS)
+
+STREAMS = ('motor', 'encoder')
+POLICIES = ('on_any', 'on_motor', 'on_encoder', 'timer')
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """Why a sample was not used, with a human-readable detail."""
+
+    reason: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class StreamSample:
+    """A validated sample of one stream: joint angles [rad] after the transmission."""
+
+    stream: str
+    stamp_ns: int
+    joints: Tuple[float, ...]      # motor: theta1..3; encoder: yaw, pitch, roll, gripper
+    notes: Tuple[str, ...] = ()    # UNKNOWN_JOINT when extra names were ignored
+
+
+@dataclass(frozen=True)
+class PairedSample:
+    """A configuration ready for the kinematics."""
+
+    stamp_ns: int                  # the newer of the two samples' stamps
+    q: Tuple[float, ...]           # theta1 theta2 theta3 yaw pitch roll [rad]
+    gripper_rad: float
+    skew_ns: int                   # |motor stamp - encoder stamp|
+    trigger: str                   # the stream whose arrival produced it ('timer' for timer)
+
+
+def stream_joints(stream: str) -> Tuple[str, ...]:
+    """The joint names a stream must carry."""
+    return MOTOR_JOINTS if stream == 'motor' else ENCODER_JOINTS
+
+
+def validate_sample(geometry: Geometry, stream: str, stamp_ns: int, names: Sequence[str],
+                    positions: Sequence[float], joint_names: Optional[Dict[str, str]] = None):
+    """A StreamSample, or a Rejection naming what is wrong.
+
+    ``joint_names`` maps the model's joint names to the names the driver uses (identity by
+    default). Matching is by name: any order, extra joints ignored (and noted).
+    """
+    expected = stream_joints(stream)
+    wire = [joint_names.get(j, j) if joint_names else j for j in expected]
+    if len(names) != len(positions):
+        return Rejection(LENGTH_MISMATCH, f'{len(names)} names but {len(positions)} positions')
+    if stamp_ns <= 0:
+        return Rejection(ZERO_STAMP, 'header.stamp is zero (driver did not stamp the sample)')
+    index = {}
+    for i, n in enumerate(names):
+        if n in index:
+            return Rejection(DUPLICATE_JOINT, f'joint {n!r} appears twice')
+        index[n] = i
+    missing = [w for w in wire if w not in index]
+    if missing:
+        return Rejection(MISSING_JOINT, f'missing joint(s) {", ".join(missing)}')
+    table = geometry.motor_transmissions if stream == 'motor' else \
+        geometry.encoder_transmissions
+    joints = []
+    for j, w in zip(expected, wire):
+        raw = float(positions[index[w]])
+        if not math.isfinite(raw):
+            return Rejection(NON_FINITE, f'{w} = {raw!r}')
+        joints.append(table[j].to_joint(raw))
+    notes = (UNKNOWN_JOINT,) if len(index) > len(wire) else ()
+    return StreamSample(stream, int(stamp_ns), tuple(joints), notes)
+
+
+@dataclass
+class HandlePairer:
+    """Latest valid sample of each stream of one handle, and the pairing rule.
+
+    ``offer(sample)`` stores a validated sample and returns a PairedSample when the policy
+    says to compute now, a Rejection (stamp backwards or skew too large), or None (waiting
+    for the other stream, or the policy does not trigger on this stream).
+    """
+
+    policy: str = 'on_any'
+    max_skew_ns: int = 20_000_000
+    latest: Dict[str, Optional[StreamSample]] = field(
+        default_factory=lambda: {'motor': None, 'encoder': None})
+    last_paired_stamp_ns: int = 0
+
+    def __post_init__(self):
+        if self.policy not in POLICIES:
+            raise ValueError(f'pairing policy must be one of {POLICIES}, got {self.policy!r}')
+        if self.max_skew_ns < 0:
+            raise ValueError('max_skew_ns must be >= 0')
+
+    def offer(self, sample: StreamSample):
+        """Store a sample of its stream; maybe pair (see the class doc)."""
+        previous = self.latest[sample.stream]
+        if previous is not None and sample.stamp_ns <= previous.stamp_ns:
+            return Rejection(STAMP_BACKWARDS,
+                             f'{sample.stream} stamp {sample.stamp_ns} ns is not after the '
+                             f'previous {previous.stamp_ns} ns')
+        self.latest[sample.stream] = sample
+        if self.policy == 'timer' or (self.policy != 'on_any'
+                                      and self.policy != f'on_{sample.stream}'):
+            return None
+        return self.pair(trigger=sample.stream)
+
+    def pair(self, trigger: str = 'timer'):
+        """Pair the latest samples now (the timer policy calls this)."""
+        motor, encoder = self.latest['motor'], self.latest['encoder']
+        if motor is None or encoder is None:
+            return None
+        skew = abs(motor.stamp_ns - encoder.stamp_ns)
+        if skew > self.max_skew_ns:
+            return Rejection(SKEW, f'motor and encoder samples are {skew / 1e6:.3f} ms apart '
+                                   f'(max_skew {self.max_skew_ns / 1e6:.3f} ms)')
+        stamp = max(motor.stamp_ns, encoder.stamp_ns)
+        if trigger == 'timer' and stamp <= self.last_paired_stamp_ns:
+            return None   # nothing new since the last tick
+        self.last_paired_stamp_ns = stamp
+        yaw, pitch, roll, gripper = encoder.joints
+        return PairedSample(stamp, motor.joints + (yaw, pitch, roll), gripper, skew, trigger)
