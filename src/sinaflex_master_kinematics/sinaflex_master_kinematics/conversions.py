@@ -7,7 +7,7 @@ import numpy as np
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
+from geometry_msgs.msg import Point, Pose, PoseStamped
 from sensor_msgs.msg import JointState
 from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
@@ -44,16 +44,22 @@ def make_joint_state(stamp_ns: int, names, positions, frame_id: str = '') -> Joi
     return msg
 
 
-def pose(R, p) -> Pose:
-    """geometry_msgs/Pose from a rotation matrix and a position [m]."""
-    x, y, z, w = quaternion_from_rotation(R).tolist()
-    px, py, pz = (float(v) for v in p)
-    return Pose(position=Point(x=px, y=py, z=pz), orientation=Quaternion(x=x, y=y, z=z, w=w))
+def pose(R, p, quat_xyzw=None) -> Pose:
+    """geometry_msgs/Pose from a rotation matrix (or its quaternion, if known) and p [m]."""
+    x, y, z, w = (quaternion_from_rotation(R) if quat_xyzw is None else quat_xyzw).tolist()
+    msg = Pose()
+    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in p)
+    q = msg.orientation
+    q.x, q.y, q.z, q.w = x, y, z, w
+    return msg
 
 
-def pose_stamped(header: Header, R, p) -> PoseStamped:
+def pose_stamped(header: Header, R, p, quat_xyzw=None) -> PoseStamped:
     """geometry_msgs/PoseStamped."""
-    return PoseStamped(header=header, pose=pose(R, p))
+    msg = PoseStamped()
+    msg.header = header
+    msg.pose = pose(R, p, quat_xyzw)
+    return msg
 
 
 def jacobian_array(jacobian) -> Float64MultiArray:
@@ -79,7 +85,7 @@ def _finite_or(value, fallback):
 
 
 def handle_kinematics(header: Header, handle: str, state: HandleState, gripper_rad: float,
-                      near_singular: bool) -> HandleKinematics:
+                      near_singular: bool, quat_xyzw=None) -> HandleKinematics:
     """sinaflex_master_msgs/HandleKinematics from one configuration's HandleState."""
     idx = state.indices
     msg = HandleKinematics()
@@ -87,11 +93,10 @@ def handle_kinematics(header: Header, handle: str, state: HandleState, gripper_r
     msg.handle = handle
     msg.joint_positions = np.asarray(state.q, dtype=float)
     msg.gripper_position = float(gripper_rad)
-    msg.rcm_pose = pose(state.R_base_ee, state.p_base_rcm_m)
-    msg.ee_pose = Pose(position=Point(x=float(state.p_base_ee_m[0]),
-                                      y=float(state.p_base_ee_m[1]),
-                                      z=float(state.p_base_ee_m[2])),
-                       orientation=msg.rcm_pose.orientation)
+    if quat_xyzw is None:
+        quat_xyzw = quaternion_from_rotation(state.R_base_ee)
+    msg.rcm_pose = pose(state.R_base_ee, state.p_base_rcm_m, quat_xyzw)
+    msg.ee_pose = pose(state.R_base_ee, state.p_base_ee_m, quat_xyzw)
     msg.jacobian = np.ascontiguousarray(state.jacobian_rcm_world).ravel()
     msg.jacobian_point = HandleKinematics.JACOBIAN_POINT_RCM
     msg.jacobian_frame = header.frame_id

@@ -212,6 +212,8 @@ def quaternion_from_rotation(R) -> np.ndarray:
     by a small number.
     """
     R = np.asarray(R, dtype=float)
+    if R.ndim == 2:
+        return np.array(_quaternion_of_one(R.ravel().tolist()))
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     cand = np.stack([1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22,
                      1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22], axis=-1)
@@ -229,6 +231,21 @@ def quaternion_from_rotation(R) -> np.ndarray:
     quat = np.take_along_axis(options, k[..., None, None], -2)[..., 0, :]
     quat = np.where(quat[..., 3:4] < 0.0, -quat, quat)
     return quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+
+
+def _quaternion_of_one(r):
+    """Shepperd's method on 9 floats (the node's per-sample path: ~20x faster than arrays)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = r
+    cand = (1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22,
+            1.0 - m00 - m11 + m22)
+    k = max(range(4), key=cand.__getitem__)
+    t = math.sqrt(cand[k]) * 2.0
+    d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
+    s01, s02, s12 = m01 + m10, m02 + m20, m12 + m21
+    q = ((d21 / t, d02 / t, d10 / t, t / 4.0), (t / 4.0, s01 / t, s02 / t, d21 / t),
+         (s01 / t, t / 4.0, s12 / t, d02 / t), (s02 / t, s12 / t, t / 4.0, d10 / t))[k]
+    n = math.sqrt(sum(v * v for v in q)) * (-1.0 if q[3] < 0.0 else 1.0)
+    return tuple(v / n for v in q)
 
 
 def rotation_from_quaternion(quat) -> np.ndarray:

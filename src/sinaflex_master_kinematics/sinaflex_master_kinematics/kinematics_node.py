@@ -37,7 +37,7 @@ from visualization_msgs.msg import MarkerArray
 from . import conversions
 from .evaluation import evaluate
 from .geometry import GeometryError, load_geometry
-from .kinematics import HandleModel, link_points
+from .kinematics import HandleModel, link_points, quaternion_from_rotation
 from .pairing import (NOTE_REASONS, OUT_OF_LIMITS, POLICIES, REJECTION_REASONS, HandlePairer,
                       PairedSample, Rejection, validate_sample)
 
@@ -301,19 +301,27 @@ class KinematicsNode(Node):
         header = Header(stamp=conversions.ns_to_stamp(paired.stamp_ns),
                         frame_id=self.p['base_frame'])
         pubs = ch.publishers
-        pubs['cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
-                                                    state.p_base_ee_m))
-        pubs['rcm_cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
-                                                        state.p_base_rcm_m))
-        pubs['jacobian'].publish(conversions.jacobian_array(state.jacobian_rcm_world))
-        kin = conversions.handle_kinematics(header, ch.name, state, paired.gripper_rad,
-                                            ch.near_singular)
-        kin.within_limits = within
-        pubs['kinematics'].publish(kin)
-        pubs['dexterity'].publish(conversions.dexterity(header, ch.name, state,
-                                                        ch.near_singular, within))
-        pubs['gripper'].publish(conversions.gripper_joint_state(header, ch.name,
-                                                                paired.gripper_rad))
+        quat = quaternion_from_rotation(state.R_base_ee)
+        # Serialising costs ~20 us a message: skip topics that nobody listens to.
+        if pubs['cp'].get_subscription_count():
+            pubs['cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
+                                                        state.p_base_ee_m, quat))
+        if pubs['rcm_cp'].get_subscription_count():
+            pubs['rcm_cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
+                                                            state.p_base_rcm_m, quat))
+        if pubs['jacobian'].get_subscription_count():
+            pubs['jacobian'].publish(conversions.jacobian_array(state.jacobian_rcm_world))
+        if pubs['kinematics'].get_subscription_count():
+            kin = conversions.handle_kinematics(header, ch.name, state, paired.gripper_rad,
+                                                ch.near_singular, quat)
+            kin.within_limits = within
+            pubs['kinematics'].publish(kin)
+        if pubs['dexterity'].get_subscription_count():
+            pubs['dexterity'].publish(conversions.dexterity(header, ch.name, state,
+                                                            ch.near_singular, within))
+        if pubs['gripper'].get_subscription_count():
+            pubs['gripper'].publish(conversions.gripper_joint_state(header, ch.name,
+                                                                    paired.gripper_rad))
         ch.published += 1
         ch.last_state = state
 

@@ -131,6 +131,9 @@ def test_quaternion_round_trip_and_handedness(model, rng):
     assert np.allclose(np.linalg.norm(quat, axis=1), 1.0)
     assert (quat[:, 3] >= 0).all()
     assert np.allclose(rotation_from_quaternion(quat), R, atol=1e-14)
+    # The one-matrix path (floats) and the batched path (arrays) agree.
+    for i in range(0, 1000, 13):
+        assert np.allclose(quaternion_from_rotation(R[i]), quat[i], atol=1e-15)
     # Hand-checked: +90 deg about z is (0, 0, sin 45, cos 45).
     Rz90 = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
     assert np.allclose(quaternion_from_rotation(Rz90), [0, 0, math.sqrt(0.5), math.sqrt(0.5)])

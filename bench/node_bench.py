@@ -1,0 +1,102 @@
+#!/usr/bin/env python3
+"""Benchmark of kinematics_node (run by hand: scripts/with-env python bench/node_bench.py).
+
+Simulator and node in separate processes (and this observer in a third), both handles at
+RATE Hz per stream for DURATION s. Prints messages sent (simulator), received (node, from its
+diagnostics), published; input drops; end-to-end latency from the input stamp to the output's
+arrival here (p50/p99/max); the node's CPU %; then, with --find-max, the highest per-handle
+rate sustained without drops.
+"""
+
+import argparse
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'test'))
+from ros_harness import Harness, random_domain_id, start_process, stop_process  # noqa: E402
+
+from sinaflex_master_kinematics.conversions import stamp_to_ns  # noqa: E402
+
+
+def cpu_seconds(pid):
+    """utime + stime of a process [s]."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def run(rate, duration, executor, policy, quiet=False):
+    domain = random_domain_id()
+    tmp = tempfile.mkdtemp(prefix='node-bench-')
+    node = start_process(['kinematics_node', '--executor', executor, '--ros-args', '-p',
+                          f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0'],
+                         domain, os.path.join(tmp, 'node.log'))
+    obs = Harness(domain)
+    time.sleep(1.0)
+    sim = start_process(['console_simulator', '--ros-args', '-p', f'rate_hz:={float(rate)}',
+                         '-p', f'duration_s:={float(duration) + 1.0}'],
+                        domain, os.path.join(tmp, 'sim.log'))
+    obs.spin(1.0)                                   # warm-up (discovery, first samples)
+    for key in list(obs.received):
+        obs.received[key].clear()
+    c0, t0 = cpu_seconds(node.pid), time.monotonic()
+    obs.spin(duration)
+    cpu = (cpu_seconds(node.pid) - c0) / (time.monotonic() - t0) * 100
+    sim.wait(timeout=30)
+    obs.spin(1.5)                                   # the last diagnostics
+    lat = []
+    for h in ('left', 'right'):
+        for t_rx, m in obs.received[(h, 'dexterity')]:
+            lat.append(time.time_ns() - (time.monotonic() - t_rx) * 1e9 - stamp_to_ns(
+                m.header.stamp))
+    lat = np.array(lat) / 1e6
+    diag = {h: obs.latest_diagnostics(h)[2] for h in ('left', 'right')}
+    obs.close()
+    stop_process(node)
+    sent = int(re.search(r'sent (\d+) messages', open(os.path.join(tmp, 'sim.log')).read())
+               .group(1))
+    received = sum(int(d['received_motor']) + int(d['received_encoder'])
+                   for d in diag.values())
+    published = sum(int(d['published']) for d in diag.values())
+    out = dict(rate=rate, sent=sent, received=received, published=published,
+               drops=sent - received, cpu=cpu, p50=np.percentile(lat, 50),
+               p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat))
+    if not quiet:
+        print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}: sent {sent}, node "
+              f"received {received}, published {published} (x6 topics), drops {sent - received}"
+              f" ({100 * (sent - received) / max(sent, 1):.2f} %); latency p50 "
+              f"{out['p50']:.2f} ms, p99 {out['p99']:.2f} ms, max {out['max']:.1f} ms "
+              f"({len(lat)} outputs); node CPU {cpu:.0f} %")
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--rate', type=float, default=1000.0, help='Hz per stream (default 1000)')
+    ap.add_argument('--duration', type=float, default=30.0, help='seconds (default 30)')
+    ap.add_argument('--executor', choices=('single', 'events'), default='single')
+    ap.add_argument('--policy', default='on_any')
+    ap.add_argument('--find-max', action='store_true',
+                    help='then search the highest rate without drops (10 s runs)')
+    args = ap.parse_args()
+    run(args.rate, args.duration, args.executor, args.policy)
+    if args.find_max:
+        best = None
+        for rate in (250, 500, 750, 1000, 1500, 2000, 3000):
+            r = run(rate, 10.0, args.executor, args.policy)
+            if r['drops'] > 0.001 * r['sent']:
+                break
+            best = rate
+        print(f'highest per-handle rate without drops (<0.1 %): {best} Hz per stream')
+
+
+if __name__ == '__main__':
+    signal.signal(signal.SIGTERM, lambda *a: sys.exit(1))
+    main()

@@ -1,0 +1,21 @@
+# Sinaflex master console kinematics on ROS 2 Jazzy (official image).
+#   docker build -f docker/Dockerfile -t sinaflex-kinematics .
+#   docker run --rm --net=host -e ROS_DOMAIN_ID=42 sinaflex-kinematics
+FROM ros:jazzy-ros-base
+
+SHELL ["/bin/bash", "-o", "pipefail", "-c"]
+WORKDIR /ws
+COPY src/ src/
+
+# Dependencies from the package.xml rosdep keys (numpy, yaml, matplotlib, tqdm, launch...).
+RUN apt-get update \
+ && rosdep update --rosdistro jazzy \
+ && rosdep install --from-paths src --ignore-src -y --rosdistro jazzy \
+ && rm -rf /var/lib/apt/lists/*
+
+RUN source /opt/ros/jazzy/setup.bash \
+ && colcon build --event-handlers console_direct+ --cmake-args -DBUILD_TESTING=OFF
+
+COPY docker/entrypoint.sh /entrypoint.sh
+ENTRYPOINT ["/entrypoint.sh"]
+CMD ["ros2", "launch", "sinaflex_master_kinematics", "console_kinematics.launch.py"]
