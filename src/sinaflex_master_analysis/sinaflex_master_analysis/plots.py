@@ -110,3 +110,54 @@ def study_plot(values, rows, key, path):
         ax.grid(alpha=0.3)
     fig.tight_layout()
     return save(fig, path)
+
+
+def replay_timeline(series, index_name, threshold, path):
+    """An index over time per handle, with the time below the threshold shaded."""
+    fig, axes = plt.subplots(len(series), 1, figsize=(11, 2.6 * len(series)), sharex=True,
+                             squeeze=False)
+    for ax, (handle, (t, v)) in zip(axes[:, 0], series.items()):
+        ax.plot(t, v, lw=0.6)
+        ax.axhline(threshold, color='tab:red', ls='--', lw=1)
+        if len(t):
+            ax.fill_between(t, 0, 1, where=v < threshold, color='tab:red', alpha=0.15,
+                            transform=ax.get_xaxis_transform(), step='post')
+        ax.set_ylabel(f'{handle}\n{index_name}')
+        ax.set_ylim(0, 1)
+    axes[-1, 0].set_xlabel('time [s]')
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def replay_paths(paths, cloud, path, seed=0):
+    """Hand (EE) paths in 3-D over a faint cloud of the reachable workspace [mm]."""
+    fig = plt.figure(figsize=(7, 5.5))
+    ax = fig.add_subplot(projection='3d')
+    if cloud is not None and len(cloud):
+        idx = _subsample(len(cloud), np.random.default_rng(seed), 8000)
+        c = cloud[idx] * 1000
+        ax.scatter(c[:, 0], c[:, 1], c[:, 2], s=0.3, alpha=0.08, c='grey', linewidths=0)
+    for handle, p in paths.items():
+        if len(p):
+            step = max(1, len(p) // 20000)
+            q = p[::step] * 1000
+            ax.plot(q[:, 0], q[:, 1], q[:, 2], lw=0.7, label=handle)
+    ax.set_xlabel('x [mm]')
+    ax.set_ylabel('y [mm]')
+    ax.set_zlabel('z [mm]')
+    ax.legend()
+    return save(fig, path)
+
+
+def replay_histograms(indices, path):
+    """Histograms of the three indices per handle."""
+    names = ('manipulability', 'translational', 'rotational')
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, name in zip(axes, names):
+        for handle, d in indices.items():
+            if len(d[name]):
+                ax.hist(d[name], bins=50, range=(0, 1), alpha=0.5, label=handle)
+        ax.set_xlabel(name)
+        ax.legend()
+    fig.tight_layout()
+    return save(fig, path)

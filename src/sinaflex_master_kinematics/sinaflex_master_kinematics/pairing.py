@@ -68,6 +68,37 @@ def stream_joints(stream: str) -> Tuple[str, ...]:
     return MOTOR_JOINTS if stream == 'motor' else ENCODER_JOINTS
 
 
+_NAME_PLANS: Dict[tuple, object] = {}
+
+
+def _name_plan(stream, names, joint_names):
+    """Where each expected joint sits in ``names``, or a Rejection; cached per name list
+    (a driver sends the same names in every message)."""
+    key = (stream, names, tuple(sorted(joint_names.items())) if joint_names else None)
+    plan = _NAME_PLANS.get(key)
+    if plan is not None:
+        return plan
+    expected = stream_joints(stream)
+    wire = [joint_names.get(j, j) if joint_names else j for j in expected]
+    index = {}
+    plan = None
+    for i, n in enumerate(names):
+        if n in index:
+            plan = Rejection(DUPLICATE_JOINT, f'joint {n!r} appears twice')
+            break
+        index[n] = i
+    if plan is None:
+        missing = [w for w in wire if w not in index]
+        if missing:
+            plan = Rejection(MISSING_JOINT, f'missing joint(s) {", ".join(missing)}')
+        else:
+            plan = (tuple(index[w] for w in wire), tuple(wire),
+                    (UNKNOWN_JOINT,) if len(index) > len(wire) else ())
+    if len(_NAME_PLANS) < 4096:   # bounded: fuzzed names must not grow it without end
+        _NAME_PLANS[key] = plan
+    return plan
+
+
 def validate_sample(geometry: Geometry, stream: str, stamp_ns: int, names: Sequence[str],
                     positions: Sequence[float], joint_names: Optional[Dict[str, str]] = None):
     """A StreamSample, or a Rejection naming what is wrong.
@@ -75,29 +106,22 @@ def validate_sample(geometry: Geometry, stream: str, stamp_ns: int, names: Seque
     ``joint_names`` maps the model's joint names to the names the driver uses (identity by
     default). Matching is by name: any order, extra joints ignored (and noted).
     """
-    expected = stream_joints(stream)
-    wire = [joint_names.get(j, j) if joint_names else j for j in expected]
     if len(names) != len(positions):
         return Rejection(LENGTH_MISMATCH, f'{len(names)} names but {len(positions)} positions')
     if stamp_ns <= 0:
         return Rejection(ZERO_STAMP, 'header.stamp is zero (driver did not stamp the sample)')
-    index = {}
-    for i, n in enumerate(names):
-        if n in index:
-            return Rejection(DUPLICATE_JOINT, f'joint {n!r} appears twice')
-        index[n] = i
-    missing = [w for w in wire if w not in index]
-    if missing:
-        return Rejection(MISSING_JOINT, f'missing joint(s) {", ".join(missing)}')
+    plan = _name_plan(stream, tuple(names), joint_names)
+    if isinstance(plan, Rejection):
+        return plan
+    where, wire, notes = plan
     table = geometry.motor_transmissions if stream == 'motor' else \
         geometry.encoder_transmissions
     joints = []
-    for j, w in zip(expected, wire):
-        raw = float(positions[index[w]])
+    for j, w, i in zip(stream_joints(stream), wire, where):
+        raw = float(positions[i])
         if not math.isfinite(raw):
             return Rejection(NON_FINITE, f'{w} = {raw!r}')
         joints.append(table[j].to_joint(raw))
-    notes = (UNKNOWN_JOINT,) if len(index) > len(wire) else ()
     return StreamSample(stream, int(stamp_ns), tuple(joints), notes)
 
 

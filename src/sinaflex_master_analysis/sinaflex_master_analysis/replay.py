@@ -1,0 +1,334 @@
+"""Replay a recorded session: pair motor and encoder samples per handle exactly as the live
+node does (``sinaflex_master_kinematics.pairing``, the same code), then compute pose and
+indices of every paired sample in batches.
+"""
+
+from collections import Counter
+from dataclasses import dataclass, field
+import os
+from typing import Dict, List, Optional
+
+import numpy as np
+import yaml
+
+from sinaflex_master_kinematics.evaluation import evaluate
+from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_kinematics.pairing import (HandlePairer, PairedSample, Rejection,
+                                                validate_sample)
+
+from .bag_io import (JOINT_STATE, BagError, McapScan, decode_joint_state,
+                     decode_joint_states_bulk, is_exact_joint_state)
+
+KINEMATICS_TYPE = 'sinaflex_master_msgs/msg/HandleKinematics'
+FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (bounded RAM)
+
+
+class ReplayError(Exception):
+    """A replay that cannot run (bad bag, no matching topics, mismatched schema)."""
+
+
+@dataclass
+class TopicData:
+    """Decoded samples of one JointState topic, in file order."""
+
+    topic: str
+    log_time_ns: List[np.ndarray] = field(default_factory=list)
+    stamp_ns: List[np.ndarray] = field(default_factory=list)
+    names: List[tuple] = field(default_factory=list)
+    positions: List[np.ndarray] = field(default_factory=list)
+    malformed: Counter = field(default_factory=Counter)
+    decoded_by: Counter = field(default_factory=Counter)
+    schema: object = None
+
+
+@dataclass
+class HandleReplay:
+    """Everything computed for one handle."""
+
+    handle: str
+    t_ns: np.ndarray                 # stamps of the paired samples
+    q: np.ndarray                    # (N, 6)
+    gripper: np.ndarray
+    skew_ns: np.ndarray
+    p_ee_m: np.ndarray
+    p_rcm_m: np.ndarray
+    indices: Dict[str, np.ndarray]
+    within_limits: np.ndarray
+    rejected: Counter
+    noted: Counter
+    recorded_comparison: Optional[dict] = None
+
+
+def resolve_bag(path):
+    """(storage, [files], rosbag2 metadata or None) for an .mcap file, a rosbag2 folder
+    (metadata.yaml) or a .db3 file."""
+    if not os.path.exists(path):
+        raise BagError(f'{path}: no such file or directory')
+    if os.path.isdir(path):
+        meta_path = os.path.join(path, 'metadata.yaml')
+        if not os.path.exists(meta_path):
+            mcaps = sorted(f for f in os.listdir(path) if f.endswith('.mcap'))
+            if not mcaps:
+                raise BagError(f'{path}: a folder without metadata.yaml or .mcap files')
+            return 'mcap', [os.path.join(path, f) for f in mcaps], None
+        try:
+            meta = yaml.safe_load(open(meta_path))['rosbag2_bagfile_information']
+        except (yaml.YAMLError, KeyError, TypeError) as exc:
+            raise BagError(f'{meta_path}: not a rosbag2 metadata file ({exc})') from None
+        storage = meta.get('storage_identifier', 'mcap')
+        files = [os.path.join(path, f) for f in meta.get('relative_file_paths', [])]
+        missing = [f for f in files if not os.path.exists(f)]
+        if missing:
+            raise BagError(f'{path}: metadata.yaml lists missing file(s) {missing}')
+        return storage, files, meta
+    if path.endswith('.db3'):
+        return 'sqlite3', [path], None
+    return 'mcap', [path], None
+
+
+class _Collector:
+    """Receives payloads from the scan, decodes them in bounded batches."""
+
+    def __init__(self, wanted_topics, kinematics_topics):
+        self.wanted = set(wanted_topics)
+        self.kinematics_topics = set(kinematics_topics)
+        self.data: Dict[str, TopicData] = {t: TopicData(t) for t in wanted_topics}
+        self.buffers: Dict[str, tuple] = {t: ([], []) for t in wanted_topics}
+        self.kinematics: Dict[str, list] = {t: [] for t in kinematics_topics}
+        self.schema_kind: Dict[str, str] = {}
+        self.scan = None
+
+    def wanted_channel(self, ch):
+        if ch.topic in self.kinematics_topics:
+            schema = self.scan.schemas.get(ch.schema_id)
+            return schema is not None and schema.name == KINEMATICS_TYPE
+        if ch.topic not in self.wanted:
+            return False
+        schema = self.scan.schemas.get(ch.schema_id)
+        if schema is None or schema.name != JOINT_STATE:
+            found = schema.name if schema else f'no schema (id {ch.schema_id})'
+            raise ReplayError(f'topic {ch.topic} carries {found}, expected {JOINT_STATE}')
+        if ch.message_encoding != 'cdr':
+            raise ReplayError(f'topic {ch.topic}: message encoding {ch.message_encoding!r}, '
+                              f'expected cdr')
+        self.schema_kind[ch.topic] = 'bulk' if is_exact_joint_state(schema) else 'library'
+        self.data[ch.topic].schema = schema
+        return True
+
+    def on_message(self, ch, log_time, payload):
+        if ch.topic in self.kinematics:
+            self.kinematics[ch.topic].append((log_time, bytes(payload)))
+            return
+        buf = self.buffers[ch.topic]
+        buf[0].append(bytes(payload))
+        buf[1].append(log_time)
+        if len(buf[0]) >= FLUSH_EVERY:
+            self.flush(ch.topic)
+
+    def flush(self, topic):
+        payloads, times = self.buffers[topic]
+        if not payloads:
+            return
+        td = self.data[topic]
+        if self.schema_kind.get(topic) == 'bulk':
+            batch = decode_joint_states_bulk(payloads, times)
+            td.decoded_by['numpy bulk'] += len(payloads)
+        else:
+            batch = _library_decode(td.schema, payloads, times)
+            td.decoded_by['library'] += len(payloads)
+        ok = np.array([m == '' for m in batch.malformed], dtype=bool)
+        for reason in batch.malformed:
+            if reason:
+                td.malformed['malformed_message'] += 1
+        td.log_time_ns.append(batch.log_time_ns[ok])
+        td.stamp_ns.append(batch.stamp_ns[ok])
+        td.names.extend(n for n, k in zip(batch.names, ok) if k)
+        td.positions.extend(p for p, k in zip(batch.positions, ok) if k)
+        self.buffers[topic] = ([], [])
+
+
+def _library_decode(schema, payloads, times):
+    """JointStates whose schema text is not the standard layout: the mcap-ros2 decoder."""
+    from mcap.records import Schema as McapSchema
+    from mcap_ros2.decoder import DecoderFactory
+    from .bag_io import JointStateBatch
+    decoder = DecoderFactory().decoder_for('cdr', McapSchema(schema.id, schema.name,
+                                                             schema.encoding, schema.data))
+    n = len(payloads)
+    stamps, names, positions, malformed = np.zeros(n, np.int64), [()] * n, \
+        [np.zeros(0)] * n, [''] * n
+    for i, p in enumerate(payloads):
+        try:
+            m = decoder(p)
+            stamps[i] = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            names[i] = tuple(m.name)
+            positions[i] = np.asarray(m.position, dtype=float)
+        except Exception as exc:  # noqa: BLE001 - any decoder failure = malformed message
+            malformed[i] = str(exc)
+    return JointStateBatch(np.asarray(times, np.int64), stamps, names, positions, malformed)
+
+
+def _read_sqlite(path, collector):
+    """A .db3 bag through rosbags (the same decode path: CDR payloads)."""
+    try:
+        from rosbags.rosbag2 import Reader
+    except ImportError:
+        raise ReplayError('reading .db3 needs rosbags; or convert with `ros2 bag convert`')
+    folder = path if os.path.isdir(path) else os.path.dirname(path)
+    with Reader(folder) as reader:
+        counts = Counter()
+        for conn in reader.connections:
+            if conn.topic in collector.wanted and conn.msgtype != JOINT_STATE:
+                raise ReplayError(f'topic {conn.topic} carries {conn.msgtype}, expected '
+                                  f'{JOINT_STATE}')
+            collector.schema_kind[conn.topic] = 'bulk'
+        for conn, t, raw in reader.messages():
+            counts[conn.topic] += 1
+            if conn.topic in collector.wanted:
+                collector.on_message(conn, t, raw)
+        topics = {c.topic: c.msgtype for c in reader.connections}
+    return counts, topics
+
+
+def read_bag(path, wanted_topics, kinematics_topics, progress=None):
+    """Scan a bag; returns (collector, per-topic counts, {topic: type}, damage, files)."""
+    storage, files, meta = resolve_bag(path)
+    collector = _Collector(wanted_topics, kinematics_topics)
+    if storage == 'sqlite3':
+        counts, topics = _read_sqlite(files[0], collector)
+        damage = None
+    elif storage != 'mcap':
+        raise ReplayError(f'{path}: storage {storage!r} is not supported (mcap or sqlite3)')
+    else:
+        counts, topics, damage = Counter(), {}, None
+        for f in files:
+            scan = McapScan(f, collector.on_message, on_progress=progress)
+            collector.scan = scan
+            scan.wanted = collector.wanted_channel
+            scan.run()
+            for cid, n in scan.counts.items():
+                ch = scan.channels[cid]
+                counts[ch.topic] += n
+            for ch in scan.channels.values():
+                schema = scan.schemas.get(ch.schema_id)
+                topics[ch.topic] = schema.name if schema else '(no schema)'
+            if scan.damage is not None:
+                damage = {'file': f, 'offset': scan.damage.offset,
+                          'reason': scan.damage.reason}
+                break
+    for t in collector.wanted:
+        collector.flush(t)
+    return collector, counts, topics, damage, files, meta
+
+
+def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy, max_skew_ns,
+                start_ns=None, end_ns=None):
+    """Feed one handle's samples, in log-time order, through the node's validation and
+    pairing; returns (PairedSample list, rejected Counter, noted Counter)."""
+    geometry = model.geometry
+    events = []
+    for stream, td in (('motor', motor), ('encoder', encoder)):
+        if not td.log_time_ns:
+            continue
+        lt = np.concatenate(td.log_time_ns)
+        st = np.concatenate(td.stamp_ns)
+        events.append((lt, np.full(lt.shape, 0 if stream == 'motor' else 1), st,
+                       np.arange(lt.size)))
+    rejected, noted = Counter(), Counter()
+    for td in (motor, encoder):
+        rejected.update(td.malformed)
+    if not events:
+        return [], rejected, noted
+    lt = np.concatenate([e[0] for e in events])
+    which = np.concatenate([e[1] for e in events])
+    stamps = np.concatenate([e[2] for e in events])
+    idx = np.concatenate([e[3] for e in events])
+    order = np.argsort(lt, kind='stable')
+    if start_ns is not None or end_ns is not None:
+        keep = np.ones(lt.size, bool)
+        if start_ns is not None:
+            keep &= lt >= start_ns
+        if end_ns is not None:
+            keep &= lt <= end_ns
+        order = order[keep[order]]
+    pairer = HandlePairer(policy if policy != 'timer' else 'on_any', max_skew_ns)
+    streams = (('motor', motor), ('encoder', encoder))
+    paired: List[PairedSample] = []
+    for k in order.tolist():
+        name, td = streams[which[k]]
+        i = idx[k]
+        sample = validate_sample(geometry, name, int(stamps[k]), td.names[i],
+                                 td.positions[i].tolist())
+        if isinstance(sample, Rejection):
+            rejected[sample.reason] += 1
+            continue
+        for note in sample.notes:
+            noted[note] += 1
+        result = pairer.offer(sample)
+        if isinstance(result, Rejection):
+            rejected[result.reason] += 1
+        elif result is not None:
+            paired.append(result)
+    return paired, rejected, noted
+
+
+def compute_handle(model, paired, rejected, noted, characteristic_length_m=1.0,
+                   chunk=65536, progress=None):
+    """Batched kinematics of the paired samples of one handle."""
+    n = len(paired)
+    q = np.array([p.q for p in paired], dtype=float).reshape(n, 6)
+    t = np.array([p.stamp_ns for p in paired], dtype=np.int64)
+    grip = np.array([p.gripper_rad for p in paired], dtype=float)
+    skew = np.array([p.skew_ns for p in paired], dtype=np.int64)
+    if n:
+        st = evaluate(model, q, keep_jacobians=False, chunk=chunk,
+                      characteristic_length_m=characteristic_length_m, progress=progress)
+        idx = st.indices
+        g_lo, g_hi = model.geometry.joint_limits_rad['gripper']
+        indices = {'manipulability': idx.manipulability,
+                   'translational': idx.translational_inverse_condition,
+                   'rotational': idx.rotational_inverse_condition,
+                   'sigma_min': idx.sigma_min, 'condition_number': idx.condition_number}
+        return HandleReplay(model.name, t, q, grip, skew, st.p_base_ee_m, st.p_base_rcm_m,
+                            indices, st.within_limits & (grip >= g_lo) & (grip <= g_hi),
+                            rejected, noted)
+    empty = np.zeros(0)
+    return HandleReplay(model.name, t, q, grip, skew, np.zeros((0, 3)), np.zeros((0, 3)),
+                        {k: empty for k in ('manipulability', 'translational', 'rotational',
+                                            'sigma_min', 'condition_number')},
+                        np.zeros(0, bool), rejected, noted)
+
+
+def compare_recorded(model, hr: HandleReplay, records, characteristic_length_m=1.0):
+    """Recorded H/kinematics against the replay's recomputed samples (matched by stamp):
+    the same bag, geometry and pairing must give the same numbers."""
+    from rclpy.serialization import deserialize_message
+    from sinaflex_master_msgs.msg import HandleKinematics
+    by_stamp = {int(t): i for i, t in enumerate(hr.t_ns)}
+    rec, rows, undecodable = [], [], 0
+    for _, payload in records:
+        try:
+            m = deserialize_message(payload, HandleKinematics)
+        except Exception:  # noqa: BLE001 - counted
+            undecodable += 1
+            continue
+        i = by_stamp.get(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        if i is not None:
+            rec.append(m)
+            rows.append(i)
+    worst = {'joint_positions': 0.0, 'jacobian': 0.0, 'manipulability': 0.0,
+             'position_ee_m': 0.0}
+    if rec:
+        st = evaluate(model, hr.q[rows], characteristic_length_m=characteristic_length_m)
+        for k, (m, i) in enumerate(zip(rec, rows)):
+            p = m.ee_pose.position
+            for key, diff in (
+                    ('joint_positions', np.asarray(m.joint_positions) - hr.q[i]),
+                    ('jacobian', np.asarray(m.jacobian).reshape(6, 6)
+                     - st.jacobian_rcm_world[k]),
+                    ('manipulability', m.manipulability - hr.indices['manipulability'][i]),
+                    ('position_ee_m', np.array([p.x, p.y, p.z]) - hr.p_ee_m[i])):
+                worst[key] = max(worst[key], float(np.abs(diff).max()))
+    return {'recorded_messages': len(records), 'matched_by_stamp': len(rec),
+            'undecodable': undecodable, 'max_abs_difference': worst,
+            'same_numbers': bool(rec) and max(worst.values()) < 1e-9}

@@ -1,0 +1,136 @@
+"""The replay report: summary.json, samples.csv/npz, figures, report.html, optional MCAP."""
+
+import csv
+import html
+import os
+
+import numpy as np
+
+from sinaflex_master_kinematics.kinematics import HandleModel
+
+from . import plots
+from .report import img, page, table, write_json_atomic, write_npz, write_text_atomic
+from .sweep import grid_positions, make_grid
+
+VOXEL_M = 0.02
+
+
+def time_below(t_ns, values, threshold, max_gap_s=0.1):
+    """Seconds spent with ``values`` below ``threshold`` (each sample holds until the next,
+    gaps longer than max_gap_s count as max_gap_s)."""
+    if len(t_ns) < 2:
+        return 0.0
+    dt = np.minimum(np.diff(t_ns) / 1e9, max_gap_s)
+    return float(np.sum(dt[values[:-1] < threshold]))
+
+
+def voxel_ids(points_m, size=VOXEL_M):
+    """Integer voxel keys of points [m]."""
+    v = np.floor(points_m / size).astype(np.int64)
+    return (v[:, 0] * 1_000_003 + v[:, 1]) * 1_000_003 + v[:, 2]
+
+
+def coverage(model: HandleModel, p_ee_m):
+    """Fraction of the reachable workspace (voxels of the default sweep) visited."""
+    reachable_pts, _ = grid_positions(model, make_grid(model.geometry))
+    reachable = np.unique(voxel_ids(reachable_pts))
+    visited = np.unique(voxel_ids(p_ee_m)) if len(p_ee_m) else np.zeros(0, np.int64)
+    inside = np.intersect1d(visited, reachable)
+    return {'voxel_m': VOXEL_M, 'reachable_voxels': int(reachable.size),
+            'visited_voxels': int(visited.size), 'visited_reachable_voxels': int(inside.size),
+            'fraction': float(inside.size / max(reachable.size, 1))}, reachable_pts
+
+
+def stats(v):
+    """min/mean/quantiles of an index."""
+    if len(v) == 0:
+        return None
+    return {'min': float(v.min()), 'mean': float(v.mean()), 'max': float(v.max()),
+            'quantiles': {f'p{k:02d}': float(np.percentile(v, k)) for k in (1, 5, 25, 50, 75,
+                                                                            95, 99)}}
+
+
+def write_samples(out_dir, handles):
+    """samples.csv and samples.npz: one row per paired sample."""
+    cols = ['handle', 't_s', 'theta1', 'theta2', 'theta3', 'yaw', 'pitch', 'roll', 'gripper',
+            'ee_x_m', 'ee_y_m', 'ee_z_m', 'manipulability', 'translational', 'rotational',
+            'sigma_min', 'within_limits']
+    with open(os.path.join(out_dir, 'samples.csv'), 'w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for hr in handles.values():
+            for i in range(len(hr.t_ns)):
+                w.writerow([hr.handle, f'{hr.t_ns[i] / 1e9:.9f}', *map(repr, hr.q[i].tolist()),
+                            repr(float(hr.gripper[i])), *map(repr, hr.p_ee_m[i].tolist()),
+                            repr(float(hr.indices['manipulability'][i])),
+                            repr(float(hr.indices['translational'][i])),
+                            repr(float(hr.indices['rotational'][i])),
+                            repr(float(hr.indices['sigma_min'][i])), int(hr.within_limits[i])])
+    arrays = {}
+    for h, hr in handles.items():
+        arrays.update({f'{h}_t_ns': hr.t_ns, f'{h}_q': hr.q, f'{h}_gripper': hr.gripper,
+                       f'{h}_p_ee_m': hr.p_ee_m, f'{h}_p_rcm_m': hr.p_rcm_m,
+                       f'{h}_within_limits': hr.within_limits})
+        arrays.update({f'{h}_{k}': v for k, v in hr.indices.items()})
+    write_npz(os.path.join(out_dir, 'samples.npz'), **arrays)
+
+
+def write_report(out_dir, summary, handles, warning_index, threshold, figures=True):
+    """Figures and report.html; summary.json last."""
+    pngs = {}
+    if figures and any(len(hr.t_ns) for hr in handles.values()):
+        t0 = min(int(hr.t_ns[0]) for hr in handles.values() if len(hr.t_ns))
+        pngs['timeline.png'] = plots.replay_timeline(
+            {h: ((hr.t_ns - t0) / 1e9, hr.indices[warning_index]) for h, hr in handles.items()},
+            warning_index, threshold, os.path.join(out_dir, 'timeline.png'))
+        cloud = summary.get('_cloud')
+        pngs['paths.png'] = plots.replay_paths(
+            {h: hr.p_ee_m for h, hr in handles.items()}, cloud,
+            os.path.join(out_dir, 'paths.png'))
+        pngs['histograms.png'] = plots.replay_histograms(
+            {h: hr.indices for h, hr in handles.items()}, os.path.join(out_dir,
+                                                                       'histograms.png'))
+    summary.pop('_cloud', None)
+    write_text_atomic(os.path.join(out_dir, 'report.html'), render_html(summary, pngs))
+    write_json_atomic(os.path.join(out_dir, 'summary.json'), summary)
+
+
+def render_html(s, pngs):
+    """The replay page."""
+    rows = []
+    for h, d in s['handles'].items():
+        m = d['manipulability'] or {}
+        t = d['translational'] or {}
+        rows.append((h, d['paired_samples'], f"{m.get('mean', float('nan')):.4f}",
+                     f"{t.get('mean', float('nan')):.4f}", f"{t.get('min', float('nan')):.4f}",
+                     f"{d['time_below_warning_s']:.2f}",
+                     f"{100 * d['coverage']['fraction']:.1f} %",
+                     ', '.join(f'{k} {v}' for k, v in d['rejected'].items()) or 'none'))
+    topics = [(t, n) for t, n in s['messages_read_per_topic'].items()]
+    sections = [
+        ('Bag', f"<p>{html.escape(str(s['bag']))}: {s['duration_s']:.2f} s, "
+                f"{sum(s['messages_read_per_topic'].values()):,} messages read; replay "
+                f"{s['elapsed_s']:.2f} s.</p>"
+         + (f"<p class='bad'>Damaged at byte {s['damage']['offset']:,} "
+            f"({html.escape(s['damage']['reason'])}); everything before it was read "
+            f"({s['damage']['messages_recovered']:,} messages).</p>" if s.get('damage')
+            else '')
+         + table(('topic', 'messages'), topics)),
+        ('Dexterity per handle', table(
+            ('handle', 'paired samples', 'mean manipulability (full J)', 'mean translational',
+             'min translational', f"time below {s['warning']['threshold']} "
+             f"({s['warning']['index']}) [s]", 'workspace visited', 'rejected'), rows)),
+    ]
+    if s.get('recorded_comparison'):
+        crow = [(h, c['recorded_messages'], c['matched_by_stamp'],
+                 f"{max(c['max_abs_difference'].values()):.3g}",
+                 'yes' if c['same_numbers'] else 'NO')
+                for h, c in s['recorded_comparison'].items()]
+        sections.append(('Recorded vs recomputed kinematics', table(
+            ('handle', 'recorded', 'matched', 'max |difference|', 'same numbers'), crow)))
+    for name, title in (('timeline.png', 'Manipulability over time (warnings shaded)'),
+                        ('paths.png', 'Hand paths over the workspace'),
+                        ('histograms.png', 'Histograms')):
+        if name in pngs:
+            sections.append((title, img(pngs[name], title)))
+    return page('Sinaflex master console: session replay', sections)
