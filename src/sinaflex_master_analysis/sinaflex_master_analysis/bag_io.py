@@ -445,7 +445,8 @@ def message_definition(type_name: str) -> str:
     sep = '=' * 80
     parts = [main[1].rstrip('\n')]
     for full, text in order:
-        parts.append(f'{sep}\nMSG: {full}\n{text.rstrip()}')
+        # rosbag2 labels dependencies ROS 1 style: "MSG: std_msgs/Header".
+        parts.append(f"{sep}\nMSG: {full.replace('/msg/', '/')}\n{text.rstrip()}")
     return '\n'.join(parts) + '\n'
 
 

@@ -10,10 +10,10 @@ links:
   # Intersection of the theta1 and theta2 axes (the shoulder) in the base frame [m]
   # (right handle; a mirrored handle uses the mirror image of this point).
   shoulder_offset_m: [-0.25, 0.0, 0.0]
-  upper_arm_length_m: 0.30     # L1: shoulder (theta2 axis) to elbow [m]
-  forearm_length_m: 0.30       # L2: elbow to the gimbal mount ee1 along the last link [m]
-  rcm_offset_m: 0.05           # ee1 to the RCM along the extension of the last link [m]
-  r_ee_m: 0.10                 # RCM to the end-effector point along the handle axis [m]
+  upper_arm_length_m: 0.1758     # L1: shoulder (theta2 axis) to elbow [m]
+  forearm_length_m: 0.1414       # L2: elbow to the gimbal mount ee1 along the last link [m]
+  rcm_offset_m: 0.0500           # ee1 to the RCM along the extension of the last link [m]
+  r_ee_m: 0.1468                 # RCM to the end-effector point along the handle axis [m]
 
 # Constant mounting rotation ee1_R_0g of the gimbal base frame 0g in ee1 (paper eq 3),
 # a proper rotation matrix, rows listed top to bottom.
@@ -25,11 +25,11 @@ mounting:
 
 # Joint limits [rad] as [min, max]; min < max.
 joint_limits_rad:
-  theta1: [-0.70, 0.70]
-  theta2: [-0.60, 0.60]
-  theta3: [-0.60, 0.60]
-  yaw: [-1.20, 1.20]
-  pitch: [-1.00, 1.00]
+  theta1: [-0.5760, 0.5760]
+  theta2: [-0.8588, 1.3669]
+  theta3: [0.1129, 1.0581]
+  yaw: [-0.2613, 0.2613]
+  pitch: [-0.1255, 1.3404]
   roll: [-3.14159, 3.14159]
   gripper: [0.0, 0.60]
 
@@ -37,7 +37,7 @@ joint_limits_rad:
 # other, so theta2 - theta3 must lie in this range [rad] (the parallelogram is degenerate,
 # and the arm singular, at theta2 - theta3 = +-pi/2).
 interference:
-  theta2_minus_theta3_rad: [-1.00, 1.00]
+  theta2_minus_theta3_rad: [-1.9669, 0.7311]
 
 # Driver readings to joint angles: joint_rad = sign * (raw_rad - zero_offset_rad) / ratio.
 # ratio = raw turns per joint turn (capstan/gear), sign = +1 or -1, zero_offset_rad = the raw

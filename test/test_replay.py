@@ -1,0 +1,329 @@
+"""sinaflex-workspace replay: rosbag2-layout bags, second readers, damage, pairing parity."""
+
+import io
+import json
+import os
+import shutil
+import sqlite3
+
+import numpy as np
+import pytest
+
+from bag_factory import T0_NS, write_session
+from sinaflex_master_analysis.bag_io import (McapScan, Rosbag2McapWriter, decode_joint_state,
+                                             decode_joint_states_bulk, top_level_fields)
+from sinaflex_master_analysis.cli import EXIT_DAMAGED, EXIT_INPUT, main
+from sinaflex_master_analysis.replay import pair_handle, read_bag
+from sinaflex_master_kinematics.evaluation import evaluate
+from sinaflex_master_kinematics.geometry import load_geometry
+from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_kinematics.pairing import HandlePairer, Rejection, validate_sample
+
+
+@pytest.fixture(scope='module')
+def geometry():
+    return load_geometry()
+
+
+@pytest.fixture(scope='module')
+def session(tmp_path_factory, geometry):
+    path = str(tmp_path_factory.mktemp('bag') / 'session.mcap')
+    written = write_session(path, geometry, seconds=2.0, rate_hz=200.0, nan_every=40,
+                            chunk_size=16384)
+    return path, written
+
+
+def run(argv):
+    out = io.StringIO()
+    return main(argv, out=out), out.getvalue()
+
+
+def test_the_bag_has_the_rosbag2_layout(session):
+    path, _ = session
+    scan = McapScan(path, lambda *a: None).run()
+    assert scan.damage is None
+    assert scan.header['profile'] == 'ros2'
+    assert 'rosbag2' in scan.metadata and 'serialized_metadata' in scan.metadata['rosbag2']
+    js = [s for s in scan.schemas.values() if s.name == 'sensor_msgs/msg/JointState'][0]
+    text = js.data.decode()
+    assert js.encoding == 'ros2msg' and 'MSG: std_msgs/Header' in text
+    assert 'MSG: builtin_interfaces/Time' in text
+    ch = next(c for c in scan.channels.values() if c.topic == 'left/motor/joint_states')
+    assert ch.message_encoding == 'cdr' and 'offered_qos_profiles' in ch.metadata
+
+
+def test_decoded_values_match_two_other_readers(tmp_path, geometry):
+    # rosbags rejects the slack bytes rclpy leaves after an empty last array (it wants the
+    # exact size), so this bag fills velocity and effort; mcap-ros2 reads either.
+    path = str(tmp_path / 'full.mcap')
+    write_session(path, geometry, seconds=0.5, rate_hz=100.0, fill_velocity=True,
+                  extra_topics=False)
+    ours = {}
+
+    def on(ch, lt, payload):
+        ours.setdefault(ch.topic, []).append((lt, decode_joint_state(bytes(payload))))
+    McapScan(path, on).run()
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+    with AnyReader([Path(path)]) as reader:
+        seen = {}
+        for conn, t, raw in reader.messages():
+            m = reader.deserialize(raw, conn.msgtype)
+            lt, d = ours[conn.topic][seen.setdefault(conn.topic, 0)]
+            seen[conn.topic] += 1
+            assert lt == t
+            assert (d['sec'], d['nanosec']) == (m.header.stamp.sec, m.header.stamp.nanosec)
+            assert d['frame_id'] == m.header.frame_id and d['name'] == list(m.name)
+            for f in ('position', 'velocity', 'effort'):
+                assert np.array_equal(d[f], getattr(m, f))
+    from mcap_ros2.reader import read_ros2_messages
+    counts = {}
+    for m in read_ros2_messages(path):
+        i = counts.setdefault(m.channel.topic, 0)
+        counts[m.channel.topic] += 1
+        _, d = ours[m.channel.topic][i]
+        assert d['name'] == list(m.ros_msg.name)
+        assert np.array_equal(d['position'], m.ros_msg.position)
+
+
+def test_bulk_and_single_message_decoders_agree_on_every_field(session):
+    path, _ = session
+    payloads = {}
+    McapScan(path, lambda ch, lt, p: payloads.setdefault(ch.topic, []).append(
+        (lt, bytes(p)))).run()
+    for topic, items in payloads.items():
+        if 'joint_states' not in topic:
+            continue
+        data = [p for _, p in items]
+        batch = decode_joint_states_bulk(data, [lt for lt, _ in items])
+        for i, p in enumerate(data):
+            d = decode_joint_state(p)
+            assert batch.stamp_ns[i] == d['sec'] * 10**9 + d['nanosec']
+            assert batch.names[i] == tuple(d['name'])
+            assert np.array_equal(batch.positions[i], d['position'], equal_nan=True)
+    # rclpy's own deserialiser (the real typesupport) as the reference of the CDR layout.
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    for p in data[:50]:
+        m = deserialize_message(p, JointState)
+        d = decode_joint_state(p)
+        assert d['name'] == list(m.name)
+        assert np.array_equal(d['position'], np.array(m.position), equal_nan=True)
+
+
+def test_replay_outputs_and_recomputed_values(session, geometry, tmp_path):
+    path, written = session
+    out = tmp_path / 'r'
+    code, text = run(['replay', path, '--out', str(out), '--no-figures'])
+    assert code == 0, text
+    s = json.loads((out / 'summary.json').read_text())
+    assert s['messages_read_per_topic']['left/motor/joint_states'] == 400
+    assert s['messages_read_per_topic']['/chatter'] > 0          # listed, not decoded
+    for h in ('left', 'right'):
+        d = s['handles'][h]
+        assert d['rejected']['non_finite_position'] == 10         # every 40th encoder sample
+        assert d['paired_samples'] > 700
+    npz = np.load(out / 'samples.npz')
+    model = HandleModel.from_geometry(geometry, 'left')
+    st = evaluate(model, npz['left_q'])
+    assert np.array_equal(st.p_base_ee_m, npz['left_p_ee_m'])
+    assert np.allclose(st.indices.manipulability, npz['left_manipulability'], rtol=1e-12)
+    rows = (out / 'samples.csv').read_text().splitlines()
+    assert len(rows) == 1 + s['handles']['left']['paired_samples'] + \
+        s['handles']['right']['paired_samples']
+
+
+def test_pairing_equals_the_nodes_pairer_on_the_same_sequence(session, geometry):
+    path, written = session
+    collector, *_ = read_bag(path, ['left/motor/joint_states', 'left/encoder/joint_states'],
+                             [])
+    model = HandleModel.from_geometry(geometry, 'left')
+    paired, rejected, _ = pair_handle(model, collector.data['left/motor/joint_states'],
+                                      collector.data['left/encoder/joint_states'], 'on_any',
+                                      20_000_000)
+    # The node's path: the same messages, in the order they were written, one by one.
+    pairer, expected = HandlePairer('on_any', 20_000_000), []
+    for h, stream, stamp, names, pos in written:
+        if h != 'left':
+            continue
+        sample = validate_sample(geometry, stream, stamp, names, pos)
+        if isinstance(sample, Rejection):
+            continue
+        r = pairer.offer(sample)
+        if r is not None and not isinstance(r, Rejection):
+            expected.append(r)
+    assert [(p.stamp_ns, p.q, p.gripper_rad) for p in paired] == \
+        [(p.stamp_ns, p.q, p.gripper_rad) for p in expected]
+
+
+def test_written_mcap_reads_back_with_both_readers(session, tmp_path):
+    path, _ = session
+    out_mcap = tmp_path / 'computed.mcap'
+    code, _ = run(['replay', path, '--out', str(tmp_path / 'r'), '--no-figures',
+                   '--write-mcap', str(out_mcap)])
+    assert code == 0
+    from mcap_ros2.reader import read_ros2_messages
+    topics = {}
+    for m in read_ros2_messages(str(out_mcap)):
+        topics[m.channel.topic] = topics.get(m.channel.topic, 0) + 1
+    assert set(topics) == {f'{h}/{t}' for h in ('left', 'right')
+                           for t in ('measured_cp', 'dexterity', 'kinematics')}
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([Path(out_mcap)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        n = sum(1 for conn, _, raw in r.messages()
+                if r.deserialize(raw, conn.msgtype) is not None)
+    assert n == sum(topics.values())
+    # Recorded kinematics in a bag are compared with the recomputed ones.
+    merged = tmp_path / 'with_kinematics.mcap'
+    _merge(path, str(out_mcap), str(merged))
+    code, _ = run(['replay', str(merged), '--out', str(tmp_path / 'r2'), '--no-figures'])
+    s = json.loads((tmp_path / 'r2' / 'summary.json').read_text())
+    c = s['recorded_comparison']['left']
+    assert c['matched_by_stamp'] > 0 and c['same_numbers'] is True
+
+
+def _merge(a, b, out):
+    """A bag with the messages of a and b (as a session recorded with the node running)."""
+    from mcap.reader import make_reader
+    w = Rosbag2McapWriter(out)
+    for src in (a, b):
+        with open(src, 'rb') as f:
+            for schema, channel, message in make_reader(f).iter_messages():
+                w.add(channel.topic, schema.name, message.data, message.log_time)
+    w.close()
+
+
+@pytest.mark.parametrize('fraction', [0.35, 0.6, 0.97])
+def test_truncated_bags_keep_what_was_read(session, tmp_path, fraction):
+    path, _ = session
+    data = open(path, 'rb').read()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:int(len(data) * fraction)])
+    code, text = run(['replay', str(cut), '--out', str(tmp_path / 'r'), '--no-figures'])
+    assert code == EXIT_DAMAGED
+    s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    assert 0 < s['damage']['offset'] <= int(len(data) * fraction)
+    assert s['damage']['messages_recovered'] > 0
+    assert s['handles']['left']['paired_samples'] > 0
+    # A cut inside the summary section (after DataEnd) loses no message, but is still damage.
+    full = McapScan(path, lambda *a: None).run()
+    assert s['damage']['messages_recovered'] <= sum(full.counts.values())
+    if fraction < 0.9:
+        assert s['damage']['messages_recovered'] < sum(full.counts.values())
+
+
+def test_flipped_bytes_are_reported_as_damage(session, tmp_path):
+    path, _ = session
+    data = bytearray(open(path, 'rb').read())
+    data[len(data) // 2] ^= 0xFF           # inside a chunk: its CRC no longer matches
+    bad = tmp_path / 'flipped.mcap'
+    bad.write_bytes(bytes(data))
+    code, _ = run(['replay', str(bad), '--out', str(tmp_path / 'r'), '--no-figures'])
+    assert code == EXIT_DAMAGED
+    s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    assert 'CRC' in s['damage']['reason'] or 'decompress' in s['damage']['reason']
+
+
+@pytest.mark.parametrize('content, message', [
+    (None, 'no such file'), (b'', 'empty file'), (b'hello world, not a bag', 'not an MCAP'),
+])
+def test_unreadable_inputs(tmp_path, capsys, content, message):
+    p = tmp_path / 'x.mcap'
+    if content is not None:
+        p.write_bytes(content)
+    code, _ = run(['replay', str(p), '--out', str(tmp_path / 'r')])
+    assert code == EXIT_INPUT and message in capsys.readouterr().err
+    assert not (tmp_path / 'r' / 'summary.json').exists()
+
+
+def test_no_matching_topics_lists_what_is_there(session, tmp_path, capsys):
+    path, _ = session
+    code, _ = run(['replay', path, '--handle', 'left', '--motor-topic', 'left=/nothing',
+                   '--encoder-topic', 'left=/none', '--out', str(tmp_path / 'r')])
+    err = capsys.readouterr().err
+    assert code == EXIT_INPUT
+    assert 'left/motor/joint_states (sensor_msgs/msg/JointState): 400 messages' in err
+    assert '/chatter (std_msgs/msg/String)' in err
+
+
+def test_mismatched_schema_is_an_error(tmp_path, capsys):
+    from std_msgs.msg import String
+    p = tmp_path / 'wrong.mcap'
+    w = Rosbag2McapWriter(str(p))
+    w.add('left/motor/joint_states', 'std_msgs/msg/String', String(data='x'), T0_NS)
+    w.close()
+    code, _ = run(['replay', str(p), '--out', str(tmp_path / 'r')])
+    assert code == EXIT_INPUT
+    assert 'carries std_msgs/msg/String, expected sensor_msgs/msg/JointState' in \
+        capsys.readouterr().err
+
+
+def test_other_writers_schema_text_and_library_fallback(tmp_path, geometry):
+    # A writer that embeds a shorter schema (no comments, dependencies in another order) is
+    # still the standard layout; one with an extra field goes through the library decoder.
+    short = ('std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\n'
+             'float64[] effort\n')
+    assert top_level_fields(short) == top_level_fields(
+        '# comment\nstd_msgs/Header header # c\nstring[] name\nfloat64[] position\n'
+        'float64[] velocity\nfloat64[] effort\n')
+    from mcap.writer import Writer
+    from rclpy.serialization import serialize_message
+
+    from sinaflex_master_kinematics.conversions import make_joint_state
+    p = tmp_path / 'other.mcap'
+    with open(p, 'wb') as f:
+        w = Writer(f)
+        w.start(profile='ros2', library='other-writer')
+        deps = ('=' * 80 + '\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n'
+                + '=' * 80 + '\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\n'
+                'string frame_id\n')
+        sid = w.register_schema('sensor_msgs/msg/JointState', 'ros2msg',
+                                (short + deps).encode())
+        chans = {s: w.register_channel(f'left/{s}/joint_states', 'cdr', sid)
+                 for s in ('motor', 'encoder')}
+        for k in range(50):
+            t = T0_NS + k * 5_000_000
+            w.add_message(chans['motor'], t, serialize_message(make_joint_state(
+                t, ['theta1', 'theta2', 'theta3'], [0.1, 0.2, 0.3])), t)
+            w.add_message(chans['encoder'], t + 1000, serialize_message(make_joint_state(
+                t + 1000, ['yaw', 'pitch', 'roll', 'gripper'], [0.1, 0.2, 0.3, 0.1])), t + 1000)
+        w.finish()
+    code, text = run(['replay', str(p), '--handle', 'left', '--out', str(tmp_path / 'r'),
+                      '--no-figures'])
+    assert code == 0, text
+    s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    assert s['handles']['left']['paired_samples'] == 99
+    assert 'numpy bulk' in s['handles']['left']['decoded_by']['left/motor/joint_states']
+
+
+def test_sqlite3_bag_through_rosbags(tmp_path, geometry, session):
+    # Convert the MCAP session to a rosbag2 sqlite3 bag with rosbags' writer.
+    from pathlib import Path
+
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    from mcap.reader import make_reader
+    path, _ = session
+    folder = tmp_path / 'db3bag'
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    with Writer(Path(folder), version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
+        conns = {}
+        with open(path, 'rb') as f:
+            for schema, channel, message in make_reader(f).iter_messages():
+                if 'joint_states' not in channel.topic:
+                    continue
+                if channel.topic not in conns:
+                    conns[channel.topic] = w.add_connection(channel.topic, schema.name,
+                                                            typestore=ts)
+                w.write(conns[channel.topic], message.log_time, message.data)
+    assert any(f.endswith('.db3') for f in os.listdir(folder))
+    sqlite3.connect(str(next(folder.glob('*.db3')))).close()
+    code, text = run(['replay', str(folder), '--out', str(tmp_path / 'r'), '--no-figures'])
+    assert code == 0, text
+    s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    assert s['handles']['left']['paired_samples'] > 700
+    shutil.rmtree(folder)
