@@ -203,6 +203,7 @@ def index_statistics(values: np.ndarray, threshold: float = 0.44) -> dict:
         'quantiles': {f'p{int(round(100 * k)):02d}': float(x)
                       for k, x in zip(qs, np.quantile(v, qs))},
         'fraction_above_0_44': float((v > threshold).mean()),
+        'fraction_between_0_1_and_0_9': float(((v >= 0.1) & (v <= 0.9)).mean()),
     }
 
 
