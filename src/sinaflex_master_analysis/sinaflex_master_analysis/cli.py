@@ -74,7 +74,8 @@ def cmd_sweep(args, out):
     if result.q.shape[0] == 0:
         raise InputError('no grid point satisfies the interference rule; widen '
                          'interference.theta2_minus_theta3_rad or the theta2/theta3 limits')
-    readings, by_unit = reading_statistics(model, grid, args.characteristic_length)
+    readings, by_unit = reading_statistics(model, grid, args.characteristic_length,
+                                           result.readings)
     summary = write_report(out_dir, model, grid, result, args.index, readings, by_unit,
                            t_start, make_figures=not args.no_figures)
     ext = summary['extent_mm']

@@ -28,7 +28,7 @@ INDEX_LABELS = {
 UNIT_LENGTHS = (('m', 1.0), ('cm', 0.01), ('mm', 0.001))
 
 
-def reading_statistics(model, grid, characteristic_length_m):
+def reading_statistics(model, grid, characteristic_length_m, sweep_readings=None):
     """Statistics of every reading over the valid grid, and of the full-J index per unit.
 
     Every valid (theta2, theta3) pair appears with the same multiplicity (n_theta1 x n_roll),
@@ -36,13 +36,18 @@ def reading_statistics(model, grid, characteristic_length_m):
     grid points exactly.
     """
     valid = _valid_pairs(model.geometry, grid)
-    out = {}
-    tables = _index_tables(model, grid, characteristic_length_m)
-    for name, table_ in tables.items():
-        if name != 'yoshikawa':
-            out[name] = index_statistics(table_[valid])
+    if sweep_readings is not None:
+        out = {name: index_statistics(v) for name, v in sweep_readings.items()
+               if name != 'yoshikawa'}
+    else:
+        out = {name: index_statistics(t[valid]) for name, t in
+               _index_tables(model, grid, characteristic_length_m).items()
+               if name != 'yoshikawa'}
     by_unit = {}
     for unit, length in UNIT_LENGTHS:
+        if length == characteristic_length_m and sweep_readings is not None:
+            by_unit[unit] = {k: out[k] for k in ('manipulability', 'manipulability_ee')}
+            continue
         t = _index_tables(model, grid, length)
         by_unit[unit] = {'manipulability': index_statistics(t['manipulability'][valid]),
                          'manipulability_ee': index_statistics(t['manipulability_ee'][valid])}

@@ -26,12 +26,12 @@ EXIT_INPUT = 3
 
 # A few poses that a console engineer recognises [rad], within the default joint limits.
 NAMED_POSES = {
-    'home': (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-    'reach_forward': (0.0, 0.45, -0.2, 0.0, 0.3, 0.0),
-    'raised': (0.0, -0.4, -0.45, 0.0, -0.3, 0.0),
-    'lowered': (0.0, 0.35, 0.5, 0.0, 0.5, 0.0),
-    'swung_out': (0.6, 0.2, 0.1, 0.8, 0.2, 1.0),
-    'wrist_turned': (-0.3, 0.1, 0.2, -1.0, -0.7, -2.0),
+    'home': (0.0, 0.25, 0.55, 0.0, 0.6, 0.0),
+    'reach_forward': (0.0, 1.0, 0.5, 0.0, 0.3, 0.0),
+    'raised': (0.0, -0.6, 0.2, 0.0, 0.0, 0.0),
+    'lowered': (0.0, 0.4, 1.0, 0.0, 1.0, 0.0),
+    'swung_out': (0.5, 0.3, 0.6, 0.25, 0.6, 1.0),
+    'wrist_turned': (-0.3, 0.2, 0.5, -0.2, 1.2, -2.0),
 }
 
 

@@ -170,9 +170,15 @@ def pose_entries(model: HandleModel, c, s, r_base_0g=None, r_0g_ee=None):
     p_rcm = rcm_position_entries(model, c, s)
     if model.mirrored:
         r, p_rcm = mirror_rotation(r), mirror_vector(p_rcm)
-    r_ee = model.r_ee_m
-    p_ee = (p_rcm[0] + r_ee * r[2], p_rcm[1] + r_ee * r[5], p_rcm[2] + r_ee * r[8])
+    off = ee_offset_entries(model, r)
+    p_ee = (p_rcm[0] + off[0], p_rcm[1] + off[1], p_rcm[2] + off[2])
     return r, p_rcm, p_ee
+
+
+def ee_offset_entries(model: HandleModel, r):
+    """Eq (5)'s ``R_base_ee [0, 0, r_ee]``: the EE point relative to the RCM [m]."""
+    r_ee = model.r_ee_m
+    return (r_ee * r[2], r_ee * r[5], r_ee * r[8])
 
 
 def forward_kinematics(model: HandleModel, q) -> ForwardKinematics:

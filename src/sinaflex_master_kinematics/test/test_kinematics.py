@@ -117,12 +117,16 @@ def test_joint_array_validation():
 
 def test_limits_and_interference(geometry):
     lo, hi = geometry.theta2_minus_theta3_rad
-    q = np.zeros((4, 6))
-    q[1, 1], q[2, 2], q[3, 0] = hi + 1e-9, -lo + 1e-9, 10.0
+    lower, upper = geometry.limits_array()
+    mid = 0.5 * (np.array(lower) + np.array(upper))
+    assert interference_free(geometry, mid)
+    q = np.tile(mid, (4, 1))
+    q[1, 1], q[2, 2], q[3, 0] = q[1, 2] + hi + 1e-9, q[2, 1] - lo + 1e-9, 10.0
     assert interference_free(geometry, q).tolist() == [True, False, False, True]
     assert within_limits(geometry, q).tolist()[0] is True
     assert not within_limits(geometry, q[3])
     assert within_limits(geometry, q[0])
+    assert not within_limits(geometry, np.zeros(6))   # theta3 = 0 is below its lower limit
 
 
 def test_quaternion_round_trip_and_handedness(model, rng):

@@ -18,7 +18,7 @@ def run(argv):
 
 
 def test_fk_json_has_the_documented_fields_at_full_precision(geometry):
-    q = [0.2, 0.3, 0.1, 0.4, -0.3, 0.5]
+    q = [0.2, 0.3, 0.4, 0.1, 0.3, 0.5]
     code, text = run(['fk', '--handle', 'right', '--joints', *map(str, q), '--json'])
     assert code == 0
     d = json.loads(text)
