@@ -7,14 +7,18 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 WORKDIR /ws
 COPY src/ src/
 
-# Dependencies from the package.xml rosdep keys (numpy, yaml, matplotlib, tqdm, launch...).
+# The image runs the live node: the message and kinematics packages. (The offline analysis
+# package needs PyPI-only bag libraries; it runs from scripts/setup on analysis machines.)
+# Dependencies from the package.xml rosdep keys (numpy, yaml, launch, the msgs...).
 RUN apt-get update \
  && rosdep update --rosdistro jazzy \
- && rosdep install --from-paths src --ignore-src -y --rosdistro jazzy \
+ && rosdep install --from-paths src/sinaflex_master_msgs src/sinaflex_master_kinematics \
+      --ignore-src -y --rosdistro jazzy \
  && rm -rf /var/lib/apt/lists/*
 
 RUN source /opt/ros/jazzy/setup.bash \
- && colcon build --event-handlers console_direct+ --cmake-args -DBUILD_TESTING=OFF
+ && colcon build --packages-up-to sinaflex_master_kinematics --event-handlers console_direct+ \
+      --cmake-args -DBUILD_TESTING=OFF
 
 COPY docker/entrypoint.sh /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]

@@ -11,8 +11,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SRC = os.path.join(ROOT, 'src')
 # Python import name -> rosdep key.
 ROSDEP = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib',
-          'tqdm': 'python3-tqdm', 'scipy': 'python3-scipy', 'mcap': 'python3-mcap',
-          'mcap_ros2': 'python3-mcap-ros2-support', 'rosbags': 'python3-rosbags'}
+          'tqdm': 'python3-tqdm', 'scipy': 'python3-scipy'}
+# No rosdep key: pip only, so they must be pinned in requirements/requirements.txt.
+# lz4 and zstandard (chunk decompression) come with mcap.
+PIP_ONLY = {'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support', 'rosbags': 'rosbags',
+            'lz4': 'lz4', 'zstandard': 'zstandard'}
 STDLIB_OR_SELF = {'sinaflex_master_kinematics', 'sinaflex_master_analysis'}
 
 
@@ -42,6 +45,10 @@ def test_package_xml_declares_every_import(pkg):
     stdlib = set(sys.stdlib_module_names)
     for name in sorted(_imports(os.path.join(SRC, pkg, pkg))):
         if name in stdlib or name in STDLIB_OR_SELF:
+            continue
+        if name in PIP_ONLY:
+            req = open(os.path.join(ROOT, 'requirements', 'constraints.txt')).read()
+            assert re.search(rf'^{PIP_ONLY[name]}==', req, re.M), name
             continue
         key = ROSDEP.get(name, name)
         assert key in deps, f'{pkg} imports {name} but package.xml lacks <exec_depend>{key}<'
@@ -77,4 +84,6 @@ def test_dockerfile_is_jazzy_and_runs_the_launch_file():
     text = open(os.path.join(ROOT, 'docker', 'Dockerfile')).read()
     assert re.search(r'^FROM ros:jazzy', text, re.M)
     assert 'rosdep install' in text and 'colcon build' in text
+    # The image deploys the node; the offline analysis (pip-only bag libraries) is not built.
+    assert 'sinaflex_master_analysis' not in text.split('colcon build')[1].split('\n')[0]
     assert 'console_kinematics.launch.py' in text

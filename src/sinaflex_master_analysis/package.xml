@@ -8,6 +8,14 @@
   <license>Apache-2.0</license>
 
   <exec_depend>sinaflex_master_kinematics</exec_depend>
+  <exec_depend>sinaflex_master_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <!-- mcap, mcap-ros2-support and rosbags have no rosdep key: they come from PyPI
+       (requirements/requirements.txt, installed by scripts/setup). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>

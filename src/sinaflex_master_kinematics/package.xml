@@ -23,7 +23,6 @@
   <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-hypothesis</test_depend>
   <test_depend>ament_flake8</test_depend>
 
   <export>
