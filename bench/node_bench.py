@@ -12,7 +12,6 @@ import argparse
 import os
 import re
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,24 +37,32 @@ def run(rate, duration, executor, policy, quiet=False):
     node = start_process(['kinematics_node', '--executor', executor, '--ros-args', '-p',
                           f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0'],
                          domain, os.path.join(tmp, 'node.log'))
-    obs = Harness(domain)
+    # The observer listens like a monitoring screen: the dexterity topic only.
+    obs = Harness(domain, outputs=('dexterity',))
     time.sleep(1.0)
     sim = start_process(['console_simulator', '--ros-args', '-p', f'rate_hz:={float(rate)}',
-                         '-p', f'duration_s:={float(duration) + 1.0}'],
+                         '-p', f'duration_s:={float(duration) + 1.0}', '-p',
+                         'wait_for_subscribers:=true'],
                         domain, os.path.join(tmp, 'sim.log'))
     obs.spin(1.0)                                   # warm-up (discovery, first samples)
     for key in list(obs.received):
         obs.received[key].clear()
     c0, t0 = cpu_seconds(node.pid), time.monotonic()
     obs.spin(duration)
-    cpu = (cpu_seconds(node.pid) - c0) / (time.monotonic() - t0) * 100
+    t_end = time.monotonic()
+    cpu = (cpu_seconds(node.pid) - c0) / (t_end - t0) * 100
     sim.wait(timeout=30)
     obs.spin(1.5)                                   # the last diagnostics
     lat = []
-    for h in ('left', 'right'):
-        for t_rx, m in obs.received[(h, 'dexterity')]:
-            lat.append(time.time_ns() - (time.monotonic() - t_rx) * 1e9 - stamp_to_ns(
-                m.header.stamp))
+    wall_minus_mono = time.time_ns() - time.monotonic() * 1e9
+    msgs = [(t, m) for h in ('left', 'right') for t, m in obs.received[(h, 'dexterity')]]
+    first = min(stamp_to_ns(m.header.stamp) for _, m in msgs)
+    for t_rx, m in msgs:
+        stamp = stamp_to_ns(m.header.stamp)
+        # Steady state only: skip the first second, and what arrived after the window (it
+        # waited in the queue while this process was not spinning).
+        if stamp >= first + 1_000_000_000 and t_rx <= t_end:
+            lat.append(wall_minus_mono + t_rx * 1e9 - stamp)
     lat = np.array(lat) / 1e6
     diag = {h: obs.latest_diagnostics(h)[2] for h in ('left', 'right')}
     obs.close()
@@ -81,7 +88,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--rate', type=float, default=1000.0, help='Hz per stream (default 1000)')
     ap.add_argument('--duration', type=float, default=30.0, help='seconds (default 30)')
-    ap.add_argument('--executor', choices=('single', 'events'), default='single')
+    ap.add_argument('--executor', choices=('single', 'events'), default='events')
     ap.add_argument('--policy', default='on_any')
     ap.add_argument('--find-max', action='store_true',
                     help='then search the highest rate without drops (10 s runs)')

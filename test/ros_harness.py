@@ -64,7 +64,8 @@ def stop_process(proc, timeout=10.0):
 class Harness:
     """Driver publishers and output subscriptions for the given handles."""
 
-    def __init__(self, domain_id, handles=('left', 'right'), reliable_inputs=True):
+    def __init__(self, domain_id, handles=('left', 'right'), reliable_inputs=True,
+                 outputs=tuple(OUTPUTS)):
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node('sinaflex_test_harness', context=self.context)
@@ -79,7 +80,8 @@ class Harness:
                      for h in handles for s in ('motor', 'encoder')}
         self.received = collections.defaultdict(list)
         for h in handles:
-            for topic, kind in OUTPUTS.items():
+            for topic in outputs:
+                kind = OUTPUTS[topic]
                 self.node.create_subscription(
                     kind, f'{h}/{topic}',
                     lambda m, key=(h, topic): self.received[key].append((time.monotonic(), m)),

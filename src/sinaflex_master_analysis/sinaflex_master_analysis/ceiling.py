@@ -15,7 +15,8 @@ geometry, link length, length unit and mounting rotation.
 
 Numerical ceiling: a multi-start Nelder-Mead over (a) a superset of the handle's Jacobians
 (any A, any unit angular columns) and (b) the handle itself (joint angles, both link lengths
-in any unit, any mounting rotation). Both top out near 0.436 (tools/dexterity_ceiling.py).
+in any unit, any mounting rotation). The superset tops out at 0.4365, the handle at
+0.41421 = sqrt(2) - 1 (tools/dexterity_ceiling.py, 100 starts each).
 """
 
 import math

@@ -236,13 +236,13 @@ def cmd_replay(args, out):
     }
     if damage:
         summary['damage'] = {**damage, 'messages_recovered': int(sum(counts.values()))}
-    write_samples(out_dir, results)
+    csv_done = write_samples(out_dir, results)
     if args.write_mcap:
         _write_outputs_mcap(args.write_mcap, results, models, geometry)
         summary['output_mcap'] = os.path.abspath(args.write_mcap)
     summary['elapsed_s'] = time.perf_counter() - t_start
     write_report(out_dir, summary, results, args.warning_index, args.warning_threshold,
-                 figures=not args.no_figures)
+                 figures=not args.no_figures, before_summary=csv_done)
     total = sum(counts.values())
     out.write(f"read {total:,} messages in {summary['elapsed_s']:.2f} s "
               f"({total / max(summary['elapsed_s'], 1e-9):,.0f} messages/s)\n")

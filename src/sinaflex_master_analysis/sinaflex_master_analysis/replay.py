@@ -14,10 +14,11 @@ import yaml
 from sinaflex_master_kinematics.evaluation import evaluate
 from sinaflex_master_kinematics.kinematics import HandleModel
 from sinaflex_master_kinematics.pairing import (HandlePairer, PairedSample, Rejection,
-                                                validate_sample)
+                                                StreamSample, stream_joints,
+                                                validate_samples)
 
-from .bag_io import (JOINT_STATE, BagError, McapScan, decode_joint_state,
-                     decode_joint_states_bulk, is_exact_joint_state)
+from .bag_io import (JOINT_STATE, BagError, McapScan, decode_joint_states_bulk,
+                     is_exact_joint_state)
 
 KINEMATICS_TYPE = 'sinaflex_master_msgs/msg/HandleKinematics'
 FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (bounded RAM)
@@ -221,53 +222,69 @@ def read_bag(path, wanted_topics, kinematics_topics, progress=None):
     return collector, counts, topics, damage, files, meta
 
 
+def _validated(geometry, stream, td: TopicData):
+    """Validate every sample of a topic with the node's rules, grouped by name list.
+
+    Returns (log times, stamps, joints (N, k), reasons list, notes list) in file order.
+    """
+    lt = np.concatenate(td.log_time_ns) if td.log_time_ns else np.zeros(0, np.int64)
+    st = np.concatenate(td.stamp_ns) if td.stamp_ns else np.zeros(0, np.int64)
+    n = lt.size
+    k = len(stream_joints(stream))
+    joints = np.full((n, k), np.nan)
+    reasons, notes = [None] * n, [()] * n
+    groups: Dict[tuple, list] = {}
+    for i, (names, pos) in enumerate(zip(td.names, td.positions)):
+        groups.setdefault((names, len(pos)), []).append(i)
+    for (names, _), rows in groups.items():
+        rows = np.array(rows)
+        pos = np.stack([td.positions[i] for i in rows]) if len(rows) else np.zeros((0, 0))
+        j, r, note = validate_samples(geometry, stream, st[rows], names, pos)
+        joints[rows] = j
+        for i, reason in zip(rows.tolist(), r):
+            reasons[i] = reason
+            notes[i] = note
+    return lt, st, joints, reasons, notes
+
+
 def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy, max_skew_ns,
                 start_ns=None, end_ns=None):
-    """Feed one handle's samples, in log-time order, through the node's validation and
-    pairing; returns (PairedSample list, rejected Counter, noted Counter)."""
+    """Feed one handle's samples, in log-time order, through the node's validation rules and
+    its HandlePairer; returns (PairedSample list, rejected Counter, noted Counter)."""
     geometry = model.geometry
-    events = []
-    for stream, td in (('motor', motor), ('encoder', encoder)):
-        if not td.log_time_ns:
-            continue
-        lt = np.concatenate(td.log_time_ns)
-        st = np.concatenate(td.stamp_ns)
-        events.append((lt, np.full(lt.shape, 0 if stream == 'motor' else 1), st,
-                       np.arange(lt.size)))
     rejected, noted = Counter(), Counter()
     for td in (motor, encoder):
         rejected.update(td.malformed)
-    if not events:
-        return [], rejected, noted
-    lt = np.concatenate([e[0] for e in events])
-    which = np.concatenate([e[1] for e in events])
-    stamps = np.concatenate([e[2] for e in events])
-    idx = np.concatenate([e[3] for e in events])
+    streams = [(name, _validated(geometry, name, td))
+               for name, td in (('motor', motor), ('encoder', encoder))]
+    lt = np.concatenate([v[0] for _, v in streams])
+    which = np.concatenate([np.full(v[0].size, s, dtype=np.int8)
+                            for s, (_, v) in enumerate(streams)])
+    idx = np.concatenate([np.arange(v[0].size) for _, v in streams])
+    keep = np.ones(lt.size, bool)
+    if start_ns is not None:
+        keep &= lt >= start_ns
+    if end_ns is not None:
+        keep &= lt <= end_ns
     order = np.argsort(lt, kind='stable')
-    if start_ns is not None or end_ns is not None:
-        keep = np.ones(lt.size, bool)
-        if start_ns is not None:
-            keep &= lt >= start_ns
-        if end_ns is not None:
-            keep &= lt <= end_ns
-        order = order[keep[order]]
+    order = order[keep[order]]
     pairer = HandlePairer(policy if policy != 'timer' else 'on_any', max_skew_ns)
-    streams = (('motor', motor), ('encoder', encoder))
+    offer = pairer.offer
     paired: List[PairedSample] = []
-    for k in order.tolist():
-        name, td = streams[which[k]]
-        i = idx[k]
-        sample = validate_sample(geometry, name, int(stamps[k]), td.names[i],
-                                 td.positions[i].tolist())
-        if isinstance(sample, Rejection):
-            rejected[sample.reason] += 1
+    tables = [(name, v[1].tolist(), v[2].tolist(), v[3], v[4]) for name, v in streams]
+    for s, i in zip(which[order].tolist(), idx[order].tolist()):
+        name, stamps, joints, reasons, notes = tables[s]
+        if reasons[i] is not None:
+            rejected[reasons[i].reason] += 1
             continue
-        for note in sample.notes:
+        for note in notes[i]:
             noted[note] += 1
-        result = pairer.offer(sample)
+        result = offer(StreamSample(name, stamps[i], tuple(joints[i]), notes[i]))
+        if result is None:
+            continue
         if isinstance(result, Rejection):
             rejected[result.reason] += 1
-        elif result is not None:
+        else:
             paired.append(result)
     return paired, rejected, noted
 

@@ -1,6 +1,5 @@
 """The replay report: summary.json, samples.csv/npz, figures, report.html, optional MCAP."""
 
-import csv
 import html
 import os
 
@@ -50,33 +49,59 @@ def stats(v):
                                                                             95, 99)}}
 
 
+SAMPLE_COLUMNS = ('t_s', 'theta1', 'theta2', 'theta3', 'yaw', 'pitch', 'roll', 'gripper',
+                  'ee_x_m', 'ee_y_m', 'ee_z_m', 'manipulability', 'translational',
+                  'rotational', 'sigma_min', 'within_limits')
+
+
+def sample_table(hr):
+    """(N, 16) float table of one handle's samples, in SAMPLE_COLUMNS order."""
+    return np.column_stack([hr.t_ns / 1e9, hr.q, hr.gripper, hr.p_ee_m,
+                            hr.indices['manipulability'], hr.indices['translational'],
+                            hr.indices['rotational'], hr.indices['sigma_min'],
+                            hr.within_limits.astype(float)])
+
+
 def write_samples(out_dir, handles):
-    """samples.csv and samples.npz: one row per paired sample."""
-    cols = ['handle', 't_s', 'theta1', 'theta2', 'theta3', 'yaw', 'pitch', 'roll', 'gripper',
-            'ee_x_m', 'ee_y_m', 'ee_z_m', 'manipulability', 'translational', 'rotational',
-            'sigma_min', 'within_limits']
-    with open(os.path.join(out_dir, 'samples.csv'), 'w', newline='') as f:
-        w = csv.writer(f)
-        w.writerow(cols)
-        for hr in handles.values():
-            for i in range(len(hr.t_ns)):
-                w.writerow([hr.handle, f'{hr.t_ns[i] / 1e9:.9f}', *map(repr, hr.q[i].tolist()),
-                            repr(float(hr.gripper[i])), *map(repr, hr.p_ee_m[i].tolist()),
-                            repr(float(hr.indices['manipulability'][i])),
-                            repr(float(hr.indices['translational'][i])),
-                            repr(float(hr.indices['rotational'][i])),
-                            repr(float(hr.indices['sigma_min'][i])), int(hr.within_limits[i])])
+    """samples.npz (written here) and samples.csv (by a forked process, in parallel with the
+    figures: formatting 17 digits per value is the slowest part of a long replay).
+
+    Returns a function that waits for the CSV and raises if it failed.
+    """
+    import multiprocessing
     arrays = {}
     for h, hr in handles.items():
         arrays.update({f'{h}_t_ns': hr.t_ns, f'{h}_q': hr.q, f'{h}_gripper': hr.gripper,
                        f'{h}_p_ee_m': hr.p_ee_m, f'{h}_p_rcm_m': hr.p_rcm_m,
                        f'{h}_within_limits': hr.within_limits})
         arrays.update({f'{h}_{k}': v for k, v in hr.indices.items()})
-    write_npz(os.path.join(out_dir, 'samples.npz'), **arrays)
+    write_npz(os.path.join(out_dir, 'samples.npz'), compressed=False, **arrays)
+    path = os.path.join(out_dir, 'samples.csv')
+    ctx = multiprocessing.get_context('fork')
+    proc = ctx.Process(target=write_csv, args=(path, handles), daemon=True)
+    proc.start()
+
+    def wait():
+        proc.join()
+        if proc.exitcode != 0:
+            raise OSError(f'writing {path} failed (exit code {proc.exitcode})')
+    return wait
 
 
-def write_report(out_dir, summary, handles, warning_index, threshold, figures=True):
-    """Figures and report.html; summary.json last."""
+def write_csv(path, handles):
+    """samples.csv: one row per paired sample of every handle, full precision."""
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write('handle,' + ','.join(SAMPLE_COLUMNS) + '\n')
+        for h, hr in handles.items():
+            if len(hr.t_ns):
+                np.savetxt(f, sample_table(hr), fmt=h + ',' + ','.join(['%.17g'] * 15)
+                           + ',%d', newline='\n')
+
+
+def write_report(out_dir, summary, handles, warning_index, threshold, figures=True,
+                 before_summary=None):
+    """Figures and report.html; then ``before_summary()`` (the CSV writer); summary.json
+    last."""
     pngs = {}
     if figures and any(len(hr.t_ns) for hr in handles.values()):
         t0 = min(int(hr.t_ns[0]) for hr in handles.values() if len(hr.t_ns))
@@ -92,6 +117,8 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
                                                                        'histograms.png'))
     summary.pop('_cloud', None)
     write_text_atomic(os.path.join(out_dir, 'report.html'), render_html(summary, pngs))
+    if before_summary is not None:
+        before_summary()
     write_json_atomic(os.path.join(out_dir, 'summary.json'), summary)
 
 

@@ -84,10 +84,10 @@ def write_json_atomic(path: str, data) -> None:
     write_text_atomic(path, json.dumps(clean, indent=2) + '\n')
 
 
-def write_npz(path: str, **arrays) -> None:
-    """Compressed NPZ through a temporary file and a rename."""
+def write_npz(path: str, compressed: bool = True, **arrays) -> None:
+    """NPZ (compressed by default) through a temporary file and a rename."""
     with atomic_path(path, '.npz') as tmp:
-        np.savez_compressed(tmp, **arrays)
+        (np.savez_compressed if compressed else np.savez)(tmp, **arrays)
 
 
 def img(png_bytes: bytes, alt: str) -> str:

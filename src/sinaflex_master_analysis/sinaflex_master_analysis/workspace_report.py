@@ -14,9 +14,10 @@ from .sweep import READINGS, _index_tables, _valid_pairs, envelope, index_statis
 
 PAPER = {'points': 508_200, 'extent_mm': [574.0, 484.0, 560.0], 'gci': 0.44,
          'index_range': [0.1, 0.9], 'fraction_above_0_44': 0.5}
-# Best inverse condition numbers found by tools/dexterity_ceiling.py (100 starts, seed 0);
+# Best inverse condition numbers found by tools/dexterity_ceiling.py (100 starts, seed 0):
+# the superset of eq (8)'s structure, and the handle itself (which tops out at sqrt(2) - 1);
 # see docs/workspace.md.
-NUMERICAL_CEILING = {'superset': 0.4365, 'handle': 0.4365}
+NUMERICAL_CEILING = {'superset': 0.4365, 'handle': 0.4142}
 
 INDEX_LABELS = {
     'manipulability': 'I2 = 1/cond of the full 6x6 RCM Jacobian (paper eq 6)',

@@ -71,6 +71,8 @@ class ConsoleSimulator(Node):
         d('silent_after_s', 1.0, 'when the silent handle stops [s]', 0.0, 3600.0)
         d('duration_s', 0.0, 'stop after this long [s]; 0 = run until stopped', 0.0, 1e6)
         d('seed', 0, 'random seed of the fault injection')
+        d('wait_for_subscribers', False, 'publish only once every stream has a subscriber '
+          '(benchmarks: no sample is lost to discovery)')
         g = self.get_parameter
         try:
             self.geometry = load_geometry(g('geometry_file').value or None)
@@ -86,6 +88,7 @@ class ConsoleSimulator(Node):
         self.silent_after = g('silent_after_s').value
         self.duration = g('duration_s').value
         self.rng = random.Random(g('seed').value)
+        self.waiting = g('wait_for_subscribers').value
         if g('reliable').value:
             qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
@@ -111,6 +114,11 @@ class ConsoleSimulator(Node):
 
     def _step(self):
         now = self.get_clock().now().nanoseconds
+        if self.waiting:
+            if not all(p.get_subscription_count() for p in self.pubs.values()):
+                self.t0 = now
+                return
+            self.waiting = False
         t = (now - self.t0) * 1e-9
         if self.duration and t > self.duration:
             raise SystemExit(0)
@@ -146,7 +154,14 @@ def main(args=None):
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001
+                # A callback cut off by Ctrl-C (the context is gone) is a shutdown, not a
+                # failure; anything raised while the context lives is a real error.
+                if rclpy.ok():
+                    raise
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SystemExit as exc:

@@ -442,7 +442,9 @@ def main(args=None):
     argv = sys.argv if args is None else args
     from rclpy.utilities import remove_ros_args
     own = remove_ros_args(argv)[1:]
-    executor_kind = 'single'
+    # EventsExecutor by default: on the 2-core machine it cut the drops at 1 kHz per stream
+    # from 49 % to 21 % (bench/node_bench.py); --executor single is the conservative choice.
+    executor_kind = 'events'
     if '--executor' in own:
         i = own.index('--executor')
         executor_kind = own[i + 1] if i + 1 < len(own) else ''
@@ -467,7 +469,14 @@ def main(args=None):
         executor.add_node(node)
         # spin_once in a loop: EventsExecutor.spin() hangs with these wheels (rclpy 7.1.6).
         while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001
+                # A callback cut off by Ctrl-C (the context is gone) is a shutdown, not a
+                # failure; anything raised while the context lives is a real error.
+                if rclpy.ok():
+                    raise
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SystemExit as exc:

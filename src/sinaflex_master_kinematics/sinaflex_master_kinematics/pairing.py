@@ -11,7 +11,9 @@ each stream of one handle and emits a paired configuration when the policy says 
 
 from dataclasses import dataclass, field
 import math
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, NamedTuple, Optional, Sequence, Tuple
+
+import numpy as np
 
 from .geometry import ENCODER_JOINTS, MOTOR_JOINTS, Geometry
 
@@ -34,17 +36,18 @@ STREAMS = ('motor', 'encoder')
 POLICIES = ('on_any', 'on_motor', 'on_encoder', 'timer')
 
 
-@dataclass(frozen=True)
-class Rejection:
+class Rejection(NamedTuple):
     """Why a sample was not used, with a human-readable detail."""
 
     reason: str
     detail: str
 
 
-@dataclass(frozen=True)
-class StreamSample:
-    """A validated sample of one stream: joint angles [rad] after the transmission."""
+class StreamSample(NamedTuple):
+    """A validated sample of one stream: joint angles [rad] after the transmission.
+
+    (NamedTuples, not dataclasses: the node makes thousands a second, the replay millions.)
+    """
 
     stream: str
     stamp_ns: int
@@ -52,8 +55,7 @@ class StreamSample:
     notes: Tuple[str, ...] = ()    # UNKNOWN_JOINT when extra names were ignored
 
 
-@dataclass(frozen=True)
-class PairedSample:
+class PairedSample(NamedTuple):
     """A configuration ready for the kinematics."""
 
     stamp_ns: int                  # the newer of the two samples' stamps
@@ -123,6 +125,44 @@ def validate_sample(geometry: Geometry, stream: str, stamp_ns: int, names: Seque
             return Rejection(NON_FINITE, f'{w} = {raw!r}')
         joints.append(table[j].to_joint(raw))
     return StreamSample(stream, int(stamp_ns), tuple(joints), notes)
+
+
+def validate_samples(geometry: Geometry, stream: str, stamps_ns, names: Sequence[str],
+                     positions, joint_names: Optional[Dict[str, str]] = None):
+    """:func:`validate_sample` for many samples that share one name list (a recording):
+    the same rules, in the same order, vectorised. ``positions`` is (N, len(names)).
+
+    Returns (joints (N, n_joints) [rad], reasons: list of None or a Rejection, notes).
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    pos = np.asarray(positions, dtype=float).reshape(len(stamps), -1)
+    n = len(stamps)
+    expected = stream_joints(stream)
+    reasons = [None] * n
+    joints = np.full((n, len(expected)), np.nan)
+    if pos.shape[1] != len(names):
+        return joints, [Rejection(LENGTH_MISMATCH, f'{len(names)} names but {pos.shape[1]} '
+                                                   f'positions')] * n, ()
+    zero = np.flatnonzero(stamps <= 0)
+    zero_stamp = Rejection(ZERO_STAMP, 'header.stamp is zero (driver did not stamp the '
+                                       'sample)')
+    plan = _name_plan(stream, tuple(names), joint_names)
+    if isinstance(plan, Rejection):
+        zero_set = set(zero.tolist())
+        return joints, [zero_stamp if i in zero_set else plan for i in range(n)], ()
+    where, wire, notes = plan
+    raw = pos[:, list(where)]
+    table = geometry.motor_transmissions if stream == 'motor' else \
+        geometry.encoder_transmissions
+    for k, j in enumerate(expected):
+        joints[:, k] = table[j].to_joint(raw[:, k])
+    bad = ~np.isfinite(raw)
+    for i in np.flatnonzero(bad.any(axis=1)):
+        k = int(np.argmax(bad[i]))
+        reasons[i] = Rejection(NON_FINITE, f'{wire[k]} = {float(raw[i, k])!r}')
+    for i in zero:
+        reasons[i] = zero_stamp
+    return joints, reasons, notes
 
 
 @dataclass

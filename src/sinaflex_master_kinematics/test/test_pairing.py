@@ -106,3 +106,26 @@ def test_skew_and_stamp_order():
 def test_gripper_is_reported_not_kinematic(geometry):
     e = validate_sample(geometry, 'encoder', 1, ENC, [0, 0, 0, math.pi])
     assert e.joints[3] == math.pi
+
+
+def test_batch_validation_gives_the_same_outcome_as_one_by_one(geometry):
+    import numpy as np
+    from sinaflex_master_kinematics.pairing import validate_samples
+    rng = np.random.default_rng(9)
+    for names in (MOTOR, ['theta3', 'x', 'theta1', 'theta2'], ['theta1', 'theta1', 'theta2'],
+                  ['theta1', 'theta2'], ENC + ['spare']):
+        stream = 'encoder' if 'yaw' in names else 'motor'
+        pos = rng.normal(size=(200, len(names)))
+        pos[rng.random(pos.shape) < 0.05] = np.nan
+        pos[rng.random(pos.shape) < 0.02] = np.inf
+        stamps = rng.integers(-2, 10, 200)
+        joints, reasons, notes = validate_samples(geometry, stream, stamps, names, pos)
+        for i in range(200):
+            one = validate_sample(geometry, stream, int(stamps[i]), names, pos[i].tolist())
+            if isinstance(one, Rejection):
+                assert reasons[i] == one
+            else:
+                assert reasons[i] is None and tuple(joints[i]) == one.joints
+                assert notes == one.notes
+    j, r, _ = validate_samples(geometry, 'motor', [1, 2], MOTOR, np.zeros((2, 2)))
+    assert all(x.reason == LENGTH_MISMATCH for x in r)
