@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
-"""Benchmark of the kinematics core (run by hand: scripts/with-env python bench/kinematics_bench.py).
+"""Benchmark of the kinematics core.
+
+Run by hand: scripts/with-env python bench/kinematics_bench.py
 
 Prints
 - scalar latency of one evaluation (FK + RCM and EE Jacobians + all indices) [us], median/p99,
@@ -31,7 +33,8 @@ def machine():
             cpu = next(ln.split(':', 1)[1].strip() for ln in f if ln.startswith('model name'))
     except (OSError, StopIteration):
         pass
-    return f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}'
+    return (f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, '
+            f'numpy {np.__version__}')
 
 
 def main():

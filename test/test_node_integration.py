@@ -232,3 +232,31 @@ def test_service_computes_like_the_core(system):
     fut = client.call_async(ComputeKinematics.Request(handle='middle'))
     assert h.spin_until(fut.done, 5)
     assert not fut.result().success and 'unknown handle' in fut.result().message
+
+
+def test_simulator_faults_reach_the_node_diagnostics(tmp_path):
+    """console_simulator -> kinematics_node, three processes: NaN bursts are rejected and
+    counted, the silenced left driver turns the left handle stale, the right stays fine."""
+    domain = random_domain_id()
+    node = start_process(['kinematics_node', '--ros-args', '-p', 'input_deadline_s:=0.3'],
+                         domain, str(tmp_path / 'node.log'))
+    sim = start_process(['console_simulator', '--ros-args', '-p', 'rate_hz:=200.0', '-p',
+                         'nan_burst_period_s:=0.5', '-p', 'nan_burst_length:=3', '-p',
+                         'silent_handle:=left', '-p', 'silent_after_s:=2.5', '-p',
+                         'wait_for_subscribers:=true'], domain, str(tmp_path / 'sim.log'))
+    h = Harness(domain, outputs=('dexterity',))
+    try:
+        assert h.spin_until(lambda: h.received[('right', 'dexterity')], 20)
+        assert h.spin_until(lambda: (h.latest_diagnostics('left') or (0, '', {}))[2]
+                            .get('stale') == 'True', 15)
+        d = h.latest_diagnostics('right')
+        assert d[2]['stale'] == 'False'
+        assert int(d[2]['rejected_non_finite_position']) > 0
+        assert int(d[2]['published']) > 100
+        assert h.latest_diagnostics('left')[0] == 2
+    finally:
+        h.close()
+        assert stop_process(sim) == 0
+        assert stop_process(node) == 0
+    for log in ('node.log', 'sim.log'):
+        assert 'Traceback' not in (tmp_path / log).read_text()

@@ -237,12 +237,39 @@ class McapScan:
         if crc and zlib.crc32(data) != crc:
             raise _Broken(rec_start, 'chunk CRC mismatch (corrupted data)')
         try:
-            for op, r0, c0, c1 in self._records(data, 0, len(data), False):
-                self._handle(op, data, c0, c1, rec_start)
+            self._chunk_records(data, rec_start)
         except _Broken as broken:
             raise _Broken(rec_start, broken.reason) from None
         except (struct.error, UnicodeDecodeError, IndexError) as exc:
             raise _Broken(rec_start, f'malformed record in chunk: {exc}') from None
+
+    def _chunk_records(self, data, rec_start):
+        """The records of one decompressed chunk; messages take an inlined fast path (a
+        chunk holds thousands of them and this loop is the reader's hot spot)."""
+        end, o = len(data), 0
+        unpack_u64, unpack_head = _U64.unpack_from, _MSG_HEAD.unpack_from
+        counts, wanted, on_message = self.counts, self._wanted_ids, self.on_message
+        view = memoryview(data)
+        while o < end:
+            if o + 9 > end:
+                raise _Broken(rec_start, 'truncated record header in chunk')
+            op = data[o]
+            b0 = o + 9
+            b1 = b0 + unpack_u64(data, o + 1)[0]
+            if b1 > end:
+                raise _Broken(rec_start, f'record (opcode 0x{op:02x}) runs past the end of '
+                                         f'the chunk')
+            if op == OP_MESSAGE:
+                cid, _, log_time, _ = unpack_head(data, b0)
+                counts[cid] = counts.get(cid, 0) + 1
+                ch = wanted.get(cid)
+                if ch is not None:
+                    on_message(ch, log_time, view[b0 + 22:b1])
+                elif cid not in self.channels:
+                    raise _Broken(rec_start, f'message on unknown channel {cid}')
+            else:
+                self._handle(op, data, b0, b1, rec_start)
+            o = b1
 
 
 class _Broken(Exception):

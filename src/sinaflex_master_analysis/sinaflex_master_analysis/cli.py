@@ -152,7 +152,8 @@ def cmd_replay(args, out):
     handles = [h for h in args.handle.split(',') if h]
     for h in handles:
         if h not in geometry.handles:
-            raise InputError(f'--handle {h!r}: not in the geometry ({", ".join(geometry.handles)})')
+            raise InputError(f'--handle {h!r}: not in the geometry '
+                             f'({", ".join(geometry.handles)})')
     motor = {h: f'{h}/motor/joint_states' for h in handles}
     encoder = {h: f'{h}/encoder/joint_states' for h in handles}
     motor.update(_topic_overrides(args.motor_topic, '--motor-topic'))
@@ -171,7 +172,7 @@ def cmd_replay(args, out):
     found = [t for t in wanted if counts.get(t)]
     if not found:
         listing = '\n'.join(f'  {t} ({ty}): {counts.get(t, 0)} messages'
-                             for t, ty in sorted(topics.items())) or '  (no topics)'
+                            for t, ty in sorted(topics.items())) or '  (no topics)'
         if damage and not topics:
             raise InputError(f'{args.bag}: damaged at byte {damage["offset"]} before any '
                              f'message ({damage["reason"]})')
@@ -242,7 +243,7 @@ def cmd_replay(args, out):
         summary['output_mcap'] = os.path.abspath(args.write_mcap)
     summary['elapsed_s'] = time.perf_counter() - t_start
     write_report(out_dir, summary, results, args.warning_index, args.warning_threshold,
-                 figures=not args.no_figures, before_summary=csv_done)
+                 figures=not args.no_figures, before_summary=csv_done, t_start=t_start)
     total = sum(counts.values())
     out.write(f"read {total:,} messages in {summary['elapsed_s']:.2f} s "
               f"({total / max(summary['elapsed_s'], 1e-9):,.0f} messages/s)\n")

@@ -62,13 +62,13 @@ def sample_table(hr):
                             hr.within_limits.astype(float)])
 
 
-def write_samples(out_dir, handles):
-    """samples.npz (written here) and samples.csv (by a forked process, in parallel with the
-    figures: formatting 17 digits per value is the slowest part of a long replay).
-
-    Returns a function that waits for the CSV and raises if it failed.
+def write_samples(out_dir, handles, workers=None):
+    """samples.npz (written here) and samples.csv (by forked processes, one per core, in
+    parallel with the figures: formatting 17 digits per value is the slowest part of a long
+    replay). Returns a function that waits for the CSV, assembles it and raises on failure.
     """
     import multiprocessing
+    import shutil
     arrays = {}
     for h, hr in handles.items():
         arrays.update({f'{h}_t_ns': hr.t_ns, f'{h}_q': hr.q, f'{h}_gripper': hr.gripper,
@@ -77,29 +77,44 @@ def write_samples(out_dir, handles):
         arrays.update({f'{h}_{k}': v for k, v in hr.indices.items()})
     write_npz(os.path.join(out_dir, 'samples.npz'), compressed=False, **arrays)
     path = os.path.join(out_dir, 'samples.csv')
+    jobs = []
+    for h, hr in handles.items():
+        if len(hr.t_ns):
+            table_ = sample_table(hr)
+            parts = max(1, min(workers or os.cpu_count() or 1, len(table_) // 50_000 or 1))
+            jobs.extend((h, block) for block in np.array_split(table_, parts))
     ctx = multiprocessing.get_context('fork')
-    proc = ctx.Process(target=write_csv, args=(path, handles), daemon=True)
-    proc.start()
+    procs = []
+    for k, (h, block) in enumerate(jobs):
+        proc = ctx.Process(target=_write_csv_part, args=(f'{path}.part{k}', h, block),
+                           daemon=True)
+        proc.start()
+        procs.append(proc)
 
     def wait():
-        proc.join()
-        if proc.exitcode != 0:
-            raise OSError(f'writing {path} failed (exit code {proc.exitcode})')
+        for proc in procs:
+            proc.join()
+        if any(p.exitcode != 0 for p in procs):
+            raise OSError(f'writing {path} failed')
+        with open(path + '.tmp', 'w', encoding='utf-8') as out:
+            out.write('handle,' + ','.join(SAMPLE_COLUMNS) + '\n')
+            out.flush()
+            for k in range(len(procs)):
+                with open(f'{path}.part{k}', 'r', encoding='utf-8') as part:
+                    shutil.copyfileobj(part, out, 1 << 20)
+                os.remove(f'{path}.part{k}')
+        os.replace(path + '.tmp', path)
     return wait
 
 
-def write_csv(path, handles):
-    """samples.csv: one row per paired sample of every handle, full precision."""
+def _write_csv_part(path, handle, table_):
+    # Full precision (17 significant digits): the CSV is machine-readable too.
     with open(path, 'w', encoding='utf-8') as f:
-        f.write('handle,' + ','.join(SAMPLE_COLUMNS) + '\n')
-        for h, hr in handles.items():
-            if len(hr.t_ns):
-                np.savetxt(f, sample_table(hr), fmt=h + ',' + ','.join(['%.17g'] * 15)
-                           + ',%d', newline='\n')
+        np.savetxt(f, table_, fmt=handle + ',' + ','.join(['%.17g'] * 15) + ',%d')
 
 
 def write_report(out_dir, summary, handles, warning_index, threshold, figures=True,
-                 before_summary=None):
+                 before_summary=None, t_start=None):
     """Figures and report.html; then ``before_summary()`` (the CSV writer); summary.json
     last."""
     pngs = {}
@@ -119,6 +134,9 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
     write_text_atomic(os.path.join(out_dir, 'report.html'), render_html(summary, pngs))
     if before_summary is not None:
         before_summary()
+    if t_start is not None:
+        import time
+        summary['elapsed_s'] = time.perf_counter() - t_start
     write_json_atomic(os.path.join(out_dir, 'summary.json'), summary)
 
 

@@ -23,6 +23,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from sensor_msgs.msg import JointState
 
 from . import conversions
+from .spinning import spin_until_shutdown
 from .geometry import ENCODER_JOINTS, MOTOR_JOINTS, GeometryError, load_geometry
 
 
@@ -153,15 +154,7 @@ def main(args=None):
         node = ConsoleSimulator()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok():
-            try:
-                executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001
-                # A callback cut off by Ctrl-C (the context is gone) is a shutdown, not a
-                # failure; anything raised while the context lives is a real error.
-                if rclpy.ok():
-                    raise
-                break
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SystemExit as exc:

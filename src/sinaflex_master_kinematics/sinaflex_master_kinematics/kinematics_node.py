@@ -35,6 +35,7 @@ from geometry_msgs.msg import PoseStamped
 from visualization_msgs.msg import MarkerArray
 
 from . import conversions
+from .spinning import spin_until_shutdown
 from .evaluation import evaluate
 from .geometry import GeometryError, load_geometry
 from .kinematics import HandleModel, link_points, quaternion_from_rotation
@@ -467,16 +468,7 @@ def main(args=None):
         else:
             executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # spin_once in a loop: EventsExecutor.spin() hangs with these wheels (rclpy 7.1.6).
-        while rclpy.ok():
-            try:
-                executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001
-                # A callback cut off by Ctrl-C (the context is gone) is a shutdown, not a
-                # failure; anything raised while the context lives is a real error.
-                if rclpy.ok():
-                    raise
-                break
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except SystemExit as exc:

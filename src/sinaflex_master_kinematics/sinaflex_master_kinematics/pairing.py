@@ -185,17 +185,20 @@ class HandlePairer:
             raise ValueError(f'pairing policy must be one of {POLICIES}, got {self.policy!r}')
         if self.max_skew_ns < 0:
             raise ValueError('max_skew_ns must be >= 0')
+        # The streams whose arrival triggers a computation under this policy.
+        self._triggers = {'on_any': STREAMS, 'on_motor': ('motor',),
+                          'on_encoder': ('encoder',), 'timer': ()}[self.policy]
 
     def offer(self, sample: StreamSample):
         """Store a sample of its stream; maybe pair (see the class doc)."""
-        previous = self.latest[sample.stream]
+        latest = self.latest
+        previous = latest[sample.stream]
         if previous is not None and sample.stamp_ns <= previous.stamp_ns:
             return Rejection(STAMP_BACKWARDS,
                              f'{sample.stream} stamp {sample.stamp_ns} ns is not after the '
                              f'previous {previous.stamp_ns} ns')
-        self.latest[sample.stream] = sample
-        if self.policy == 'timer' or (self.policy != 'on_any'
-                                      and self.policy != f'on_{sample.stream}'):
+        latest[sample.stream] = sample
+        if sample.stream not in self._triggers:
             return None
         return self.pair(trigger=sample.stream)
 
@@ -208,7 +211,7 @@ class HandlePairer:
         if skew > self.max_skew_ns:
             return Rejection(SKEW, f'motor and encoder samples are {skew / 1e6:.3f} ms apart '
                                    f'(max_skew {self.max_skew_ns / 1e6:.3f} ms)')
-        stamp = max(motor.stamp_ns, encoder.stamp_ns)
+        stamp = motor.stamp_ns if motor.stamp_ns > encoder.stamp_ns else encoder.stamp_ns
         if trigger == 'timer' and stamp <= self.last_paired_stamp_ns:
             return None   # nothing new since the last tick
         self.last_paired_stamp_ns = stamp

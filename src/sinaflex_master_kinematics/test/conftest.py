@@ -23,4 +23,3 @@ def model(request, geometry):
 def rng():
     """A seeded generator: failures reproduce."""
     return np.random.default_rng(20261214)
-

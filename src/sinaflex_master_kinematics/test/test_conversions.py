@@ -63,5 +63,5 @@ def test_markers_and_diagnostics(state, model):
     assert len(links.points) == 5 and links.id == 4 and ee.id == 5
     assert [ee.pose.position.x, ee.pose.position.y, ee.pose.position.z] == pts[-1].tolist()
     s = conversions.diagnostic_status('x', 1, 'msg', {'a': 1, 'b': 'two'})
-    assert s.level == b'\x01' and [(kv.key, kv.value) for kv in s.values] == [('a', '1'),
-                                                                             ('b', 'two')]
+    assert s.level == b'\x01'
+    assert [(kv.key, kv.value) for kv in s.values] == [('a', '1'), ('b', 'two')]

@@ -103,8 +103,8 @@ def test_yoshikawa_closed_form_of_the_handle(model, rng):
     shoulder = np.array(model.shoulder_offset_m) * ([-1, 1, 1] if model.mirrored else 1)
     reach = np.linalg.norm((st.p_base_rcm_m - shoulder)[:, :2], axis=1)
     g = model.geometry
-    expected = reach * g.upper_arm_length_m * g.rcm_distance_m * np.abs(np.cos(q[:, 1] - q[:, 2])) \
-        * np.abs(np.cos(q[:, 4]))
+    expected = (reach * g.upper_arm_length_m * g.rcm_distance_m
+                * np.abs(np.cos(q[:, 1] - q[:, 2])) * np.abs(np.cos(q[:, 4])))
     assert np.allclose(st.indices.yoshikawa, expected, rtol=1e-9)
     # Translational singular values: |reach| (theta1 swings the RCM sideways) and the 2x2
     # in-plane block of theta2, theta3.
