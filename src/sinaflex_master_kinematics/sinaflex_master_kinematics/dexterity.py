@@ -53,6 +53,16 @@ class _ArrayMath:
 FLOAT_MATH = _FloatMath()
 ARRAY_MATH = _ArrayMath()
 
+# The LAPACK gufunc behind np.linalg.eigvalsh, without the wrapper's checks (~3 us of the
+# 1 kHz path's budget); the public function where a numpy build lacks it.
+_EIGVALSH = getattr(getattr(np.linalg, '_umath_linalg', None), 'eigvalsh_lo', None)
+
+
+def _eigvalsh_one(symmetric):
+    if _EIGVALSH is not None:
+        return _EIGVALSH(symmetric, signature='d->d')
+    return np.linalg.eigvalsh(symmetric)
+
 
 @dataclass(frozen=True)
 class DexterityIndices:
@@ -170,7 +180,7 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
     if jacobian.ndim == 2:
         xp = FLOAT_MATH
         # gram_singular_values without its array wrappers (they cost ~2 us at 1 kHz).
-        eig = [max(e, 0.0) for e in np.linalg.eigvalsh(jacobian @ jacobian.T).tolist()]
+        eig = [max(e, 0.0) for e in _eigvalsh_one(jacobian @ jacobian.T).tolist()]
         smax, smin = math.sqrt(eig[-1]), math.sqrt(eig[0])
         yoshikawa = math.sqrt(math.prod(eig))
     else:

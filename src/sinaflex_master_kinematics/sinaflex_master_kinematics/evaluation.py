@@ -36,11 +36,14 @@ class HandleState:
     interference_free: np.ndarray   # (...,) bool
 
 
-def _evaluate_block(model, q, index_point, characteristic_length_m):
+def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=True):
     c, s = joint_trig(q)
     r, p_rcm, p_ee, j_rcm = chain_entries(model, c, s)
-    j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm)))
-    j_rcm_a, j_ee_a = assemble(j_rcm, (6, 6)), assemble(j_ee, (6, 6))
+    j_rcm_a = assemble(j_rcm, (6, 6))
+    j_ee = j_ee_a = None
+    if ee_jacobian or index_point == 'ee':
+        j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm)))
+        j_ee_a = assemble(j_ee, (6, 6))
     if index_point == 'rcm':
         idx = indices_from_entries(j_rcm, j_rcm_a, characteristic_length_m)
     else:
@@ -51,12 +54,13 @@ def _evaluate_block(model, q, index_point, characteristic_length_m):
 
 def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
              characteristic_length_m: float = 1.0, keep_jacobians: bool = True,
-             chunk: int = 16384,
+             ee_jacobian: bool = True, chunk: int = 16384,
              progress: Optional[Callable[[int], None]] = None) -> HandleState:
     """Poses, Jacobians and indices of ``model`` at q, shape (6,) or (N, 6) [rad].
 
     ``keep_jacobians=False`` drops the (N, 6, 6) arrays (a 5 M-point sweep would need 2.9 GB
-    for them); ``progress(n)`` is called after each chunk of n configurations.
+    for them); ``ee_jacobian=False`` skips the EE-point Jacobian (``jacobian_ee_world`` is
+    then None); ``progress(n)`` is called after each chunk of n configurations.
     """
     if index_point not in JACOBIAN_POINTS:
         raise ValueError(f'index_point must be one of {JACOBIAN_POINTS}, got {index_point!r}')
@@ -65,7 +69,7 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     geometry = model.geometry
     if q.ndim == 1:
         R, p_rcm, p_ee, j_rcm, j_ee, idx = _evaluate_block(model, q, index_point,
-                                                           characteristic_length_m)
+                                                           characteristic_length_m, ee_jacobian)
         return HandleState(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
                            bool(within_limits(geometry, q)),
                            bool(interference_free(geometry, q)))
@@ -73,15 +77,18 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     R = np.empty((n, 3, 3))
     p_rcm, p_ee = np.empty((n, 3)), np.empty((n, 3))
     j_rcm = np.empty((n, 6, 6)) if keep_jacobians else None
-    j_ee = np.empty((n, 6, 6)) if keep_jacobians else None
+    j_ee = np.empty((n, 6, 6)) if keep_jacobians and ee_jacobian else None
     fields = {k: np.empty(n) for k in DexterityIndices.__dataclass_fields__
               if k != 'characteristic_length_m'}
     for i in range(0, n, chunk):
         sl = slice(i, min(i + chunk, n))
-        out = _evaluate_block(model, q[sl], index_point, characteristic_length_m)
+        out = _evaluate_block(model, q[sl], index_point, characteristic_length_m,
+                              ee_jacobian and keep_jacobians)
         R[sl], p_rcm[sl], p_ee[sl] = out[0], out[1], out[2]
         if keep_jacobians:
-            j_rcm[sl], j_ee[sl] = out[3], out[4]
+            j_rcm[sl] = out[3]
+            if j_ee is not None:
+                j_ee[sl] = out[4]
         for k, arr in fields.items():
             arr[sl] = getattr(out[5], k)
         if progress is not None:

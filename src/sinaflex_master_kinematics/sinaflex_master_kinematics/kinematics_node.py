@@ -273,12 +273,16 @@ class KinematicsNode(Node):
 
     # --- outputs --------------------------------------------------------------------------
     def _compute_and_publish(self, ch, paired: PairedSample):
-        state = evaluate(ch.model, np.array(paired.q),
+        pubs = ch.publishers
+        # The EE Jacobian only goes out in H/kinematics: skip it when nobody listens.
+        want_kinematics = pubs['kinematics'].get_subscription_count() > 0
+        state = evaluate(ch.model, np.array(paired.q), ee_jacobian=want_kinematics,
                          characteristic_length_m=self.p['characteristic_length_m'])
         g_lo, g_hi = self.geometry.joint_limits_rad['gripper']
         within = bool(state.within_limits) and g_lo <= paired.gripper_rad <= g_hi
         outputs = (state.R_base_ee, state.p_base_rcm_m, state.p_base_ee_m,
-                   state.jacobian_rcm_world, state.jacobian_ee_world)
+                   state.jacobian_rcm_world,
+                   state.jacobian_ee_world if want_kinematics else state.R_base_ee)
         if not all(np.isfinite(a).all() for a in outputs):
             self._reject(ch, 'output', Rejection('non_finite_output', 'kinematics gave a '
                                                  'non-finite value; not published'))
@@ -301,7 +305,6 @@ class KinematicsNode(Node):
             self.get_logger().info(f'{ch.name}: left the singularity region ({value:.3f})')
         header = Header(stamp=conversions.ns_to_stamp(paired.stamp_ns),
                         frame_id=self.p['base_frame'])
-        pubs = ch.publishers
         quat = quaternion_from_rotation(state.R_base_ee)
         # Serialising costs ~20 us a message: skip topics that nobody listens to.
         if pubs['cp'].get_subscription_count():
@@ -312,7 +315,7 @@ class KinematicsNode(Node):
                                                             state.p_base_rcm_m, quat))
         if pubs['jacobian'].get_subscription_count():
             pubs['jacobian'].publish(conversions.jacobian_array(state.jacobian_rcm_world))
-        if pubs['kinematics'].get_subscription_count():
+        if want_kinematics:
             kin = conversions.handle_kinematics(header, ch.name, state, paired.gripper_rad,
                                                 ch.near_singular, quat)
             kin.within_limits = within
