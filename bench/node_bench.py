@@ -31,11 +31,12 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def run(rate, duration, executor, policy, quiet=False):
+def run(rate, duration, executor, policy, quiet=False, depth=10):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
     node = start_process(['kinematics_node', '--executor', executor, '--ros-args', '-p',
-                          f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0'],
+                          f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0', '-p',
+                          f'input_depth:={depth}'],
                          domain, os.path.join(tmp, 'node.log'))
     # The observer listens like a monitoring screen: the dexterity topic only.
     obs = Harness(domain, outputs=('dexterity',))
@@ -76,7 +77,8 @@ def run(rate, duration, executor, policy, quiet=False):
                drops=sent - received, cpu=cpu, p50=np.percentile(lat, 50),
                p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat))
     if not quiet:
-        print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}: sent {sent}, node "
+        print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}, depth {depth}: "
+              f"sent {sent}, node "
               f"received {received}, published {published} (x6 topics), drops {sent - received}"
               f" ({100 * (sent - received) / max(sent, 1):.2f} %); latency p50 "
               f"{out['p50']:.2f} ms, p99 {out['p99']:.2f} ms, max {out['max']:.1f} ms "
@@ -90,14 +92,15 @@ def main():
     ap.add_argument('--duration', type=float, default=30.0, help='seconds (default 30)')
     ap.add_argument('--executor', choices=('single', 'events'), default='events')
     ap.add_argument('--policy', default='on_any')
+    ap.add_argument('--depth', type=int, default=10, help="the node's input_depth")
     ap.add_argument('--find-max', action='store_true',
                     help='then search the highest rate without drops (10 s runs)')
     args = ap.parse_args()
-    run(args.rate, args.duration, args.executor, args.policy)
+    run(args.rate, args.duration, args.executor, args.policy, depth=args.depth)
     if args.find_max:
         best = None
         for rate in (250, 500, 750, 1000, 1500, 2000, 3000):
-            r = run(rate, 10.0, args.executor, args.policy)
+            r = run(rate, 10.0, args.executor, args.policy, depth=args.depth)
             if r['drops'] > 0.001 * r['sent']:
                 break
             best = rate

@@ -129,6 +129,11 @@ def test_replay_outputs_and_recomputed_values(session, geometry, tmp_path):
     st = evaluate(model, npz['left_q'])
     assert np.array_equal(st.p_base_ee_m, npz['left_p_ee_m'])
     assert np.allclose(st.indices.manipulability, npz['left_manipulability'], rtol=1e-12)
+    code, _ = run(['replay', path, '--out', str(tmp_path / 'fig')])
+    html = (tmp_path / 'fig' / 'report.html').read_text()
+    assert code == 0 and html.count('data:image/png;base64,') == 4
+    for fig in ('timeline.png', 'paths.png', 'coverage.png', 'histograms.png'):
+        assert (tmp_path / 'fig' / fig).stat().st_size > 1000
     rows = (out / 'samples.csv').read_text().splitlines()
     assert len(rows) == 1 + s['handles']['left']['paired_samples'] + \
         s['handles']['right']['paired_samples']
@@ -327,3 +332,51 @@ def test_sqlite3_bag_through_rosbags(tmp_path, geometry, session):
     s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
     assert s['handles']['left']['paired_samples'] > 700
     shutil.rmtree(folder)
+
+
+def test_topics_without_a_decodable_schema_are_listed_not_fatal(tmp_path, geometry):
+    # A service-event topic and a channel without a schema (schema id 0) beside the joints.
+    from mcap.writer import Writer
+    from rclpy.serialization import serialize_message
+
+    from sinaflex_master_analysis.bag_io import message_definition
+    from sinaflex_master_kinematics.conversions import make_joint_state
+    p = tmp_path / 'mixed.mcap'
+    with open(p, 'wb') as f:
+        w = Writer(f)
+        w.start(profile='ros2', library='rosbag2')
+        js = w.register_schema('sensor_msgs/msg/JointState', 'ros2msg',
+                               message_definition('sensor_msgs/msg/JointState').encode())
+        svc = w.register_schema('rcl_interfaces/srv/GetParameters_Event', 'ros2msg',
+                                b'# not parseable here\nservice_msgs/ServiceEventInfo info\n')
+        c_svc = w.register_channel('/node/get_parameters/_service_event', 'cdr', svc)
+        c_raw = w.register_channel('/raw_blob', 'cdr', 0)
+        chans = {s: w.register_channel(f'left/{s}/joint_states', 'cdr', js)
+                 for s in ('motor', 'encoder')}
+        for k in range(30):
+            t = T0_NS + k * 5_000_000
+            w.add_message(c_svc, t, b'\x00\x01\x00\x00garbage', t)
+            w.add_message(c_raw, t, b'\xde\xad\xbe\xef', t)
+            w.add_message(chans['motor'], t, serialize_message(make_joint_state(
+                t, ['theta1', 'theta2', 'theta3'], [0.1, 0.2, 0.4])), t)
+            w.add_message(chans['encoder'], t + 1, serialize_message(make_joint_state(
+                t + 1, ['yaw', 'pitch', 'roll', 'gripper'], [0.1, 0.2, 0.3, 0.1])), t + 1)
+        w.finish()
+    code, text = run(['replay', str(p), '--handle', 'left', '--out', str(tmp_path / 'r'),
+                      '--no-figures'])
+    assert code == 0, text
+    s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    assert s['messages_read_per_topic']['/raw_blob'] == 30
+    assert s['topic_types']['/raw_blob'] == '(no schema)'
+    assert s['topic_types']['/node/get_parameters/_service_event'] == \
+        'rcl_interfaces/srv/GetParameters_Event'
+    assert s['handles']['left']['paired_samples'] == 59
+
+
+def test_a_valid_but_empty_bag(tmp_path, capsys):
+    p = tmp_path / 'empty.mcap'
+    Rosbag2McapWriter(str(p)).close()
+    code, _ = run(['replay', str(p), '--out', str(tmp_path / 'r')])
+    err = capsys.readouterr().err
+    assert code == EXIT_INPUT and 'no messages on the expected topics' in err
+    assert '(no topics)' in err

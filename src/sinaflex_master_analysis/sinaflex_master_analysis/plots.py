@@ -161,3 +161,24 @@ def replay_histograms(indices, path):
         ax.legend()
     fig.tight_layout()
     return save(fig, path)
+
+
+def replay_coverage(reachable_m, paths, voxel_m, path):
+    """Top (x-y) and side (y-z) views: reachable cells in grey, visited cells in colour."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    for ax, (i, j, a, b) in zip(axes, ((0, 1, 'x', 'y'), (1, 2, 'y', 'z'))):
+        if reachable_m is not None and len(reachable_m):
+            r = np.unique(np.floor(reachable_m[:, [i, j]] / voxel_m), axis=0) * voxel_m
+            ax.scatter(r[:, 0] * 1000, r[:, 1] * 1000, s=4, c='lightgrey', marker='s',
+                       linewidths=0, label='reachable')
+        for handle, p in paths.items():
+            if len(p):
+                v = np.unique(np.floor(p[:, [i, j]] / voxel_m), axis=0) * voxel_m
+                ax.scatter(v[:, 0] * 1000, v[:, 1] * 1000, s=4, marker='s', linewidths=0,
+                           label=f'visited ({handle})')
+        ax.set_xlabel(f'{a} [mm]')
+        ax.set_ylabel(f'{b} [mm]')
+        ax.set_aspect('equal', adjustable='datalim')
+        ax.legend(markerscale=3, fontsize=8)
+    fig.suptitle(f'workspace coverage ({voxel_m * 1000:.0f} mm cells, projected)')
+    return save(fig, path)

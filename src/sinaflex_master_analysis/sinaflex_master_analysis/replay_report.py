@@ -127,6 +127,9 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
         pngs['paths.png'] = plots.replay_paths(
             {h: hr.p_ee_m for h, hr in handles.items()}, cloud,
             os.path.join(out_dir, 'paths.png'))
+        pngs['coverage.png'] = plots.replay_coverage(
+            cloud, {h: hr.p_ee_m for h, hr in handles.items()}, VOXEL_M,
+            os.path.join(out_dir, 'coverage.png'))
         pngs['histograms.png'] = plots.replay_histograms(
             {h: hr.indices for h, hr in handles.items()}, os.path.join(out_dir,
                                                                        'histograms.png'))
@@ -175,6 +178,7 @@ def render_html(s, pngs):
             ('handle', 'recorded', 'matched', 'max |difference|', 'same numbers'), crow)))
     for name, title in (('timeline.png', 'Manipulability over time (warnings shaded)'),
                         ('paths.png', 'Hand paths over the workspace'),
+                        ('coverage.png', 'Workspace coverage'),
                         ('histograms.png', 'Histograms')):
         if name in pngs:
             sections.append((title, img(pngs[name], title)))
