@@ -2,7 +2,8 @@
 """Benchmark of the workspace sweep (run by hand: scripts/with-env python bench/sweep_bench.py).
 
 Each case runs in a fresh process so that its peak memory (max RSS) is its own:
-- compute alone: the default 508,200-point sweep (positions + every index reading),
+- compute alone: the default 508,200-point sweep (EE and RCM positions, and the readings of
+  the paper's RCM Jacobian: full-J manipulability, translational, rotational, Yoshikawa),
 - the whole command: `sinaflex-workspace sweep` with figures, report.html and all outputs,
 - a 10x finer grid (about 5 M points), compute alone, to show memory stays bounded.
 """

@@ -70,7 +70,7 @@ def cmd_sweep(args, out):
     out_dir = _out_dir(args.out)
     with _progress(grid.full_size, f'sweep {args.handle}') as bar:
         result = run_sweep(model, grid, characteristic_length_m=args.characteristic_length,
-                           progress=bar.update)
+                           points=('rcm', 'ee'), progress=bar.update)
     if result.q.shape[0] == 0:
         raise InputError('no grid point satisfies the interference rule; widen '
                          'interference.theta2_minus_theta3_rad or the theta2/theta3 limits')

@@ -50,7 +50,8 @@ def run_study(geometry, handle, varies, counts, index, roll_count=0, progress=No
         except GeometryError as exc:
             raise StudyError(str(exc)) from None
         model = HandleModel.from_geometry(g, handle)
-        result = run_sweep(model, make_grid(g, counts, roll_count))
+        result = run_sweep(model, make_grid(g, counts, roll_count),
+                           points=('rcm', 'ee') if index == 'manipulability_ee' else ('rcm',))
         stats = index_statistics(result.readings[index])
         rows.append({**dict(zip(keys, map(float, combo))), 'points': int(result.q.shape[0]),
                      'gci': stats['gci'], 'index_min': stats['min'], 'index_max': stats['max'],

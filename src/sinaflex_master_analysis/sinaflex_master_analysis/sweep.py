@@ -192,11 +192,16 @@ def grid_positions(model: HandleModel, grid: SweepGrid, chunk: int = 65536):
 
 
 def run_sweep(model: HandleModel, grid: SweepGrid, *, characteristic_length_m: float = 1.0,
-              chunk: int = 65536,
+              chunk: int = 65536, points=('rcm',),
               progress: Optional[Callable[[int], None]] = None) -> SweepResult:
-    """Sweep ``grid`` for one handle; ``progress(n)`` is called as points are done."""
+    """Sweep ``grid`` for one handle; ``progress(n)`` is called as points are done.
+
+    ``points``: the Jacobian points whose readings are computed: 'rcm' (the paper's, and the
+    translational / rotational / Yoshikawa readings) and optionally 'ee' (the EE-point
+    Jacobian's manipulability, one more LAPACK pass over the distinct configurations).
+    """
     t0 = time.perf_counter()
-    tables = _index_tables(model, grid, characteristic_length_m)
+    tables = _index_tables(model, grid, characteristic_length_m, points)
     with_roll = len(grid.roll) > 0
     q = p_ee = p_rcm = None
     readings = {}

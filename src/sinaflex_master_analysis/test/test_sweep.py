@@ -30,7 +30,7 @@ def full_grid(grid):
 
 def test_small_grid_equals_point_by_point_scalar_computation(model):
     grid = make_grid(model.geometry, SMALL)
-    res = run_sweep(model, grid)
+    res = run_sweep(model, grid, points=('rcm', 'ee'))
     assert res.q.shape[0] > 0
     for i in range(res.q.shape[0]):
         st = evaluate(model, np.append(res.q[i], 0.0))
@@ -95,8 +95,8 @@ def test_interference_rule_removes_exactly_the_violating_configurations(geometry
 
 def test_chunked_and_unchunked_are_identical(model):
     grid = make_grid(model.geometry, (4, 5, 5, 4, 3))
-    a = run_sweep(model, grid, chunk=10**9)
-    b = run_sweep(model, grid, chunk=37)
+    a = run_sweep(model, grid, chunk=10**9, points=('rcm', 'ee'))
+    b = run_sweep(model, grid, chunk=37, points=('rcm', 'ee'))
     assert np.array_equal(a.q, b.q) and np.array_equal(a.p_ee_m, b.p_ee_m)
     for k in a.readings:
         assert np.array_equal(a.readings[k], b.readings[k])
