@@ -119,12 +119,16 @@ def dexterity(header: Header, handle: str, state: HandleState, near_singular: bo
               within_limits: bool) -> Dexterity:
     """sinaflex_master_msgs/Dexterity (the compact live topic)."""
     idx = state.indices
-    return Dexterity(header=header, handle=handle, manipulability=float(idx.manipulability),
-                     translational_inverse_condition=float(
-                         idx.translational_inverse_condition),
-                     rotational_inverse_condition=float(idx.rotational_inverse_condition),
-                     sigma_min=float(idx.sigma_min), near_singular=bool(near_singular),
-                     within_limits=bool(within_limits))
+    msg = Dexterity()       # attribute by attribute: the keyword constructor is 2x slower
+    msg.header = header
+    msg.handle = handle
+    msg.manipulability = float(idx.manipulability)
+    msg.translational_inverse_condition = float(idx.translational_inverse_condition)
+    msg.rotational_inverse_condition = float(idx.rotational_inverse_condition)
+    msg.sigma_min = float(idx.sigma_min)
+    msg.near_singular = bool(near_singular)
+    msg.within_limits = bool(within_limits)
+    return msg
 
 
 def gripper_joint_state(header: Header, handle: str, gripper_rad: float) -> JointState:

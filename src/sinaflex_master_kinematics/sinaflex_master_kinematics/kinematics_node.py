@@ -72,6 +72,7 @@ class HandleChannel:
         self.last_out_of_limits = False
         self.rate_window = (time.monotonic(), Counter(), 0)
         self.publishers = {}
+        self.listening = {}         # publisher key -> has subscribers (refreshed <= 50 ms)
 
 
 class KinematicsNode(Node):
@@ -120,6 +121,7 @@ class KinematicsNode(Node):
                 'gripper': self.create_publisher(JointState, f'{topic}/gripper/measured_js',
                                                  out_qos),
             }
+            ch.listening = {k: True for k in ch.publishers}   # until the first refresh
             self.channels[h] = ch
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.marker_pub = self.create_publisher(MarkerArray, 'handles/markers', 1)
@@ -273,17 +275,19 @@ class KinematicsNode(Node):
 
     # --- outputs --------------------------------------------------------------------------
     def _compute_and_publish(self, ch, paired: PairedSample):
-        pubs = ch.publishers
+        pubs, listening = ch.publishers, ch.listening
         # The EE Jacobian only goes out in H/kinematics: skip it when nobody listens.
-        want_kinematics = pubs['kinematics'].get_subscription_count() > 0
+        want_kinematics = listening['kinematics']
         state = evaluate(ch.model, np.array(paired.q), ee_jacobian=want_kinematics,
                          characteristic_length_m=self.p['characteristic_length_m'])
         g_lo, g_hi = self.geometry.joint_limits_rad['gripper']
         within = bool(state.within_limits) and g_lo <= paired.gripper_rad <= g_hi
-        outputs = (state.R_base_ee, state.p_base_rcm_m, state.p_base_ee_m,
-                   state.jacobian_rcm_world,
-                   state.jacobian_ee_world if want_kinematics else state.R_base_ee)
-        if not all(np.isfinite(a).all() for a in outputs):
+        idx = state.indices
+        # Finite joints give finite poses and Jacobians (only trig and products); this guard
+        # catches what should be impossible, cheaply, before anything is published.
+        if not (np.isfinite(state.jacobian_rcm_world).all()
+                and np.isfinite(state.p_base_ee_m).all()
+                and math.isfinite(idx.manipulability) and math.isfinite(idx.sigma_min)):
             self._reject(ch, 'output', Rejection('non_finite_output', 'kinematics gave a '
                                                  'non-finite value; not published'))
             return
@@ -295,7 +299,7 @@ class KinematicsNode(Node):
                                    f'within_limits = false',
                                    throttle_duration_sec=self.p['log_throttle_s'])
         ch.last_out_of_limits = not within
-        value = float(getattr(state.indices, _INDEX_FIELD[self.p['singularity_index']]))
+        value = float(getattr(idx, _INDEX_FIELD[self.p['singularity_index']]))
         if not ch.near_singular and value < self.p['singularity_enter_threshold']:
             ch.near_singular = True
             self.get_logger().warn(f'{ch.name}: near a singularity ({self.p["singularity_index"]}'
@@ -305,25 +309,27 @@ class KinematicsNode(Node):
             self.get_logger().info(f'{ch.name}: left the singularity region ({value:.3f})')
         header = Header(stamp=conversions.ns_to_stamp(paired.stamp_ns),
                         frame_id=self.p['base_frame'])
-        quat = quaternion_from_rotation(state.R_base_ee)
-        # Serialising costs ~20 us a message: skip topics that nobody listens to.
-        if pubs['cp'].get_subscription_count():
+        # Serialising costs ~20 us a message: skip topics that nobody listens to (the
+        # subscriber counts are refreshed with the staleness check, every <= 50 ms).
+        if listening['cp'] or listening['rcm_cp'] or want_kinematics:
+            quat = quaternion_from_rotation(state.R_base_ee)
+        if listening['cp']:
             pubs['cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
                                                         state.p_base_ee_m, quat))
-        if pubs['rcm_cp'].get_subscription_count():
+        if listening['rcm_cp']:
             pubs['rcm_cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
                                                             state.p_base_rcm_m, quat))
-        if pubs['jacobian'].get_subscription_count():
+        if listening['jacobian']:
             pubs['jacobian'].publish(conversions.jacobian_array(state.jacobian_rcm_world))
         if want_kinematics:
             kin = conversions.handle_kinematics(header, ch.name, state, paired.gripper_rad,
                                                 ch.near_singular, quat)
             kin.within_limits = within
             pubs['kinematics'].publish(kin)
-        if pubs['dexterity'].get_subscription_count():
+        if listening['dexterity']:
             pubs['dexterity'].publish(conversions.dexterity(header, ch.name, state,
                                                             ch.near_singular, within))
-        if pubs['gripper'].get_subscription_count():
+        if listening['gripper']:
             pubs['gripper'].publish(conversions.gripper_joint_state(header, ch.name,
                                                                     paired.gripper_rad))
         ch.published += 1
@@ -371,6 +377,8 @@ class KinematicsNode(Node):
 
     def _check_stale(self):
         for ch in self.channels.values():
+            ch.listening = {k: p.get_subscription_count() > 0
+                            for k, p in ch.publishers.items()}
             silent = self._silence_s(ch)
             stale = silent > self.p['input_deadline_s']
             if stale and not ch.stale:
