@@ -27,7 +27,17 @@ def stamp_to_ns(stamp) -> int:
 
 def ns_to_stamp(ns: int) -> Time:
     """Integer nanoseconds -> builtin_interfaces/Time."""
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+    t = Time()
+    t.sec, t.nanosec = int(ns // 1_000_000_000), int(ns % 1_000_000_000)
+    return t
+
+
+def make_header(stamp_ns: int, frame_id: str) -> Header:
+    """std_msgs/Header (attribute by attribute: the keyword constructors are slower)."""
+    h = Header()
+    h.stamp = ns_to_stamp(stamp_ns)
+    h.frame_id = frame_id
+    return h
 
 
 def joint_state_values(msg: JointState):

@@ -41,8 +41,8 @@ def rcm_jacobian_entries(model: HandleModel, c, s, b=None, g=None):
     cy, sy = c[3], s[3]
     a_yaw = (b[2], b[5], b[8])
     a_pitch = (cy * b[0] + sy * b[1], cy * b[3] + sy * b[4], cy * b[6] + sy * b[7])
-    a_roll = tuple(b[3 * i] * g[2] + b[3 * i + 1] * g[5] + b[3 * i + 2] * g[8]
-                   for i in range(3))
+    a_roll = (b[0] * g[2] + b[1] * g[5] + b[2] * g[8], b[3] * g[2] + b[4] * g[5] + b[5] * g[8],
+              b[6] * g[2] + b[7] * g[5] + b[8] * g[8])
     lin = (d1, d2, d3)
     ang = (a1, a2, a3, a_yaw, a_pitch, a_roll)
     if model.mirrored:

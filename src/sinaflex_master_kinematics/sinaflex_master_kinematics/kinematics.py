@@ -88,9 +88,18 @@ def joint_trig(q: np.ndarray):
 
 
 def matmul3(a, b):
-    """Product of two 3x3 matrices given as 9 row-major entries (floats or arrays)."""
-    return tuple(a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
-                 for i in range(3) for j in range(3))
+    """Product of two 3x3 matrices given as 9 row-major entries (floats or arrays).
+
+    Written out: a generator costs a quarter of the 1 kHz path's FK.
+    """
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7,
+            a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7,
+            a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7,
+            a6 * b2 + a7 * b5 + a8 * b8)
 
 
 def rotation_base_ee1_entries(c, s):

@@ -307,8 +307,7 @@ class KinematicsNode(Node):
         elif ch.near_singular and value > self.p['singularity_leave_threshold']:
             ch.near_singular = False
             self.get_logger().info(f'{ch.name}: left the singularity region ({value:.3f})')
-        header = Header(stamp=conversions.ns_to_stamp(paired.stamp_ns),
-                        frame_id=self.p['base_frame'])
+        header = conversions.make_header(paired.stamp_ns, self.p['base_frame'])
         # Serialising costs ~20 us a message: skip topics that nobody listens to (the
         # subscriber counts are refreshed with the staleness check, every <= 50 ms).
         if listening['cp'] or listening['rcm_cp'] or want_kinematics:
