@@ -380,3 +380,50 @@ def test_a_valid_but_empty_bag(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == EXIT_INPUT and 'no messages on the expected topics' in err
     assert '(no topics)' in err
+
+
+def test_library_decoder_agrees_with_the_bulk_decoder(session):
+    from sinaflex_master_analysis.replay import _library_decode
+    path, _ = session
+    items, schema = [], {}
+
+    def on(ch, lt, p):
+        if ch.topic == 'left/encoder/joint_states':
+            items.append((lt, bytes(p)))
+    scan = McapScan(path, on).run()
+    schema = next(s for s in scan.schemas.values() if s.name == 'sensor_msgs/msg/JointState')
+    payloads, times = [p for _, p in items], [t for t, _ in items]
+    bulk = decode_joint_states_bulk(payloads, times)
+    lib = _library_decode(schema, payloads, times)
+    assert np.array_equal(bulk.stamp_ns, lib.stamp_ns)
+    assert bulk.names == lib.names
+    for a, b in zip(bulk.positions, lib.positions):
+        assert np.array_equal(a, b, equal_nan=True)
+
+
+def test_time_window(session, tmp_path):
+    path, _ = session
+    code, _ = run(['replay', path, '--start', '0.5', '--end', '1.0', '--handle', 'left',
+                   '--out', str(tmp_path / 'w'), '--no-figures'])
+    assert code == 0
+    s = json.loads((tmp_path / 'w' / 'summary.json').read_text())
+    t = np.load(tmp_path / 'w' / 'samples.npz')['left_t_ns']
+    assert t.min() >= T0_NS + 0.5e9 - 1e6 and t.max() <= T0_NS + 1.0e9 + 1e6
+    assert 150 < s['handles']['left']['paired_samples'] < 210      # ~0.5 s x 2 x 200 Hz
+
+
+def test_time_below_and_coverage_by_hand(geometry):
+    from sinaflex_master_analysis.replay_report import coverage, time_below
+    from sinaflex_master_analysis.sweep import grid_positions, make_grid
+    t = np.array([0, 10, 20, 30, 40, 1040]) * 1_000_000          # ns
+    v = np.array([0.5, 0.05, 0.06, 0.5, 0.05, 0.5])
+    # below 0.1 from 10 to 30 ms (20 ms) and from 40 ms on, a gap capped at 0.1 s
+    assert time_below(t, v, 0.1) == pytest.approx(0.020 + 0.1)
+    model = HandleModel.from_geometry(geometry, 'right')
+    reach, _ = grid_positions(model, make_grid(geometry))
+    full, _ = coverage(model, reach)
+    assert full['fraction'] == 1.0
+    half, _ = coverage(model, reach[reach[:, 0] < np.median(reach[:, 0])])
+    assert 0.3 < half['fraction'] < 0.7
+    none, _ = coverage(model, np.zeros((0, 3)))
+    assert none['fraction'] == 0.0

@@ -153,8 +153,8 @@ def _library_decode(schema, payloads, times):
     from mcap.records import Schema as McapSchema
     from mcap_ros2.decoder import DecoderFactory
     from .bag_io import JointStateBatch
-    decoder = DecoderFactory().decoder_for('cdr', McapSchema(schema.id, schema.name,
-                                                             schema.encoding, schema.data))
+    decoder = DecoderFactory().decoder_for('cdr', McapSchema(
+        id=schema.id, name=schema.name, encoding=schema.encoding, data=schema.data))
     n = len(payloads)
     stamps, names, positions, malformed = np.zeros(n, np.int64), [()] * n, \
         [np.zeros(0)] * n, [''] * n
