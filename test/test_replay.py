@@ -158,8 +158,11 @@ def test_pairing_equals_the_nodes_pairer_on_the_same_sequence(session, geometry)
         r = pairer.offer(sample)
         if r is not None and not isinstance(r, Rejection):
             expected.append(r)
-    assert [(p.stamp_ns, p.q, p.gripper_rad) for p in paired] == \
-        [(p.stamp_ns, p.q, p.gripper_rad) for p in expected]
+    t, q, grip, skew = paired.arrays()
+    assert t.tolist() == [p.stamp_ns for p in expected]
+    assert [tuple(r) for r in q.tolist()] == [p.q for p in expected]
+    assert grip.tolist() == [p.gripper_rad for p in expected]
+    assert skew.tolist() == [p.skew_ns for p in expected]
 
 
 def test_written_mcap_reads_back_with_both_readers(session, tmp_path):

@@ -3,6 +3,7 @@ node does (``sinaflex_master_kinematics.pairing``, the same code), then compute 
 indices of every paired sample in batches.
 """
 
+from array import array
 from collections import Counter
 from dataclasses import dataclass, field
 import os
@@ -270,7 +271,8 @@ def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy
     order = order[keep[order]]
     pairer = HandlePairer(policy if policy != 'timer' else 'on_any', max_skew_ns)
     offer = pairer.offer
-    paired: List[PairedSample] = []
+    # Compact columns instead of a million PairedSample objects (~300 B each).
+    paired = PairedColumns()
     tables = [(name, v[1].tolist(), v[2].tolist(), v[3], v[4]) for name, v in streams]
     for s, i in zip(which[order].tolist(), idx[order].tolist()):
         name, stamps, joints, reasons, notes = tables[s]
@@ -285,18 +287,43 @@ def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy
         if isinstance(result, Rejection):
             rejected[result.reason] += 1
         else:
-            paired.append(result)
+            paired.add(result)
     return paired, rejected, noted
 
 
-def compute_handle(model, paired, rejected, noted, characteristic_length_m=1.0,
+class PairedColumns:
+    """PairedSamples stored column-wise (array buffers: 64 bytes a sample)."""
+
+    def __init__(self):
+        self.stamp = array('q')
+        self.q = array('d')
+        self.gripper = array('d')
+        self.skew = array('q')
+
+    def add(self, p: PairedSample):
+        """Append one PairedSample."""
+        self.stamp.append(p.stamp_ns)
+        self.q.extend(p.q)
+        self.gripper.append(p.gripper_rad)
+        self.skew.append(p.skew_ns)
+
+    def __len__(self):
+        return len(self.stamp)
+
+    def arrays(self):
+        """(t_ns (N,), q (N, 6), gripper (N,), skew_ns (N,)) as numpy arrays."""
+        n = len(self)
+        return (np.frombuffer(self.stamp, dtype=np.int64).copy(),
+                np.frombuffer(self.q, dtype=float).reshape(n, 6).copy(),
+                np.frombuffer(self.gripper, dtype=float).copy(),
+                np.frombuffer(self.skew, dtype=np.int64).copy())
+
+
+def compute_handle(model, paired: PairedColumns, rejected, noted, characteristic_length_m=1.0,
                    chunk=65536, progress=None):
     """Batched kinematics of the paired samples of one handle."""
     n = len(paired)
-    q = np.array([p.q for p in paired], dtype=float).reshape(n, 6)
-    t = np.array([p.stamp_ns for p in paired], dtype=np.int64)
-    grip = np.array([p.gripper_rad for p in paired], dtype=float)
-    skew = np.array([p.skew_ns for p in paired], dtype=np.int64)
+    t, q, grip, skew = paired.arrays()
     if n:
         st = evaluate(model, q, keep_jacobians=False, chunk=chunk,
                       characteristic_length_m=characteristic_length_m, progress=progress)
