@@ -143,7 +143,8 @@ def cmd_replay(args, out):
     from .bag_io import BagError
     from .replay import (ReplayError, compare_recorded, compute_handle, pair_handle,
                          read_bag)
-    from .replay_report import coverage, stats, time_below, write_report, write_samples
+    from .replay_report import (SamplesCsv, coverage, stats, time_below, write_report,
+                                write_samples_npz)
     t_start = time.perf_counter()
     try:
         geometry = load_geometry(args.geometry)
@@ -187,6 +188,7 @@ def cmd_replay(args, out):
     if args.end is not None:
         end_ns = t0 + int(args.end * 1e9)
     results, models, summary_handles = {}, {}, {}
+    csv = SamplesCsv(out_dir)
     for h in handles:
         model = HandleModel.from_geometry(geometry, h)
         models[h] = model
@@ -194,6 +196,7 @@ def cmd_replay(args, out):
                                               collector.data[encoder[h]], args.pairing_policy,
                                               int(args.max_skew * 1e9), start_ns, end_ns)
         hr = compute_handle(model, paired, rejected, noted)
+        csv.start(h, hr)
         if collector.kinematics.get(kin_topics[h]):
             hr.recorded_comparison = compare_recorded(model, hr, collector.kinematics[
                 kin_topics[h]])
@@ -237,13 +240,13 @@ def cmd_replay(args, out):
     }
     if damage:
         summary['damage'] = {**damage, 'messages_recovered': int(sum(counts.values()))}
-    csv_done = write_samples(out_dir, results)
+    write_samples_npz(out_dir, results)
     if args.write_mcap:
         _write_outputs_mcap(args.write_mcap, results, models, geometry)
         summary['output_mcap'] = os.path.abspath(args.write_mcap)
     summary['elapsed_s'] = time.perf_counter() - t_start
     write_report(out_dir, summary, results, args.warning_index, args.warning_threshold,
-                 figures=not args.no_figures, before_summary=csv_done, t_start=t_start)
+                 figures=not args.no_figures, before_summary=csv.finish, t_start=t_start)
     total = sum(counts.values())
     out.write(f"read {total:,} messages in {summary['elapsed_s']:.2f} s "
               f"({total / max(summary['elapsed_s'], 1e-9):,.0f} messages/s)\n")

@@ -62,13 +62,46 @@ def sample_table(hr):
                             hr.within_limits.astype(float)])
 
 
-def write_samples(out_dir, handles, workers=None):
-    """samples.npz (written here) and samples.csv (by forked processes, one per core, in
-    parallel with the figures: formatting 17 digits per value is the slowest part of a long
-    replay). Returns a function that waits for the CSV, assembles it and raises on failure.
-    """
-    import multiprocessing
-    import shutil
+class SamplesCsv:
+    """samples.csv written by forked processes, one per handle as soon as that handle is
+    computed (so it overlaps the next handle's work and the figures): formatting 17 digits a
+    value is the slowest part of a long replay. ``finish()`` waits and assembles the file."""
+
+    def __init__(self, out_dir):
+        import multiprocessing
+        self.path = os.path.join(out_dir, 'samples.csv')
+        self._ctx = multiprocessing.get_context('fork')
+        self._procs = []
+
+    def start(self, handle, hr):
+        """Fork the writer of one handle's rows."""
+        if len(hr.t_ns) == 0:
+            return
+        k = len(self._procs)
+        proc = self._ctx.Process(target=_write_csv_part, daemon=True,
+                                 args=(f'{self.path}.part{k}', handle, sample_table(hr)))
+        proc.start()
+        self._procs.append(proc)
+
+    def finish(self):
+        """Wait for the writers, then concatenate their parts under the header."""
+        import shutil
+        for proc in self._procs:
+            proc.join()
+        if any(p.exitcode != 0 for p in self._procs):
+            raise OSError(f'writing {self.path} failed')
+        with open(self.path + '.tmp', 'w', encoding='utf-8') as out:
+            out.write('handle,' + ','.join(SAMPLE_COLUMNS) + '\n')
+            out.flush()
+            for k in range(len(self._procs)):
+                with open(f'{self.path}.part{k}', 'r', encoding='utf-8') as part:
+                    shutil.copyfileobj(part, out, 1 << 20)
+                os.remove(f'{self.path}.part{k}')
+        os.replace(self.path + '.tmp', self.path)
+
+
+def write_samples_npz(out_dir, handles):
+    """samples.npz: every per-sample array of every handle (full precision)."""
     arrays = {}
     for h, hr in handles.items():
         arrays.update({f'{h}_t_ns': hr.t_ns, f'{h}_q': hr.q, f'{h}_gripper': hr.gripper,
@@ -76,35 +109,6 @@ def write_samples(out_dir, handles, workers=None):
                        f'{h}_within_limits': hr.within_limits})
         arrays.update({f'{h}_{k}': v for k, v in hr.indices.items()})
     write_npz(os.path.join(out_dir, 'samples.npz'), compressed=False, **arrays)
-    path = os.path.join(out_dir, 'samples.csv')
-    jobs = []
-    for h, hr in handles.items():
-        if len(hr.t_ns):
-            table_ = sample_table(hr)
-            parts = max(1, min(workers or os.cpu_count() or 1, len(table_) // 50_000 or 1))
-            jobs.extend((h, block) for block in np.array_split(table_, parts))
-    ctx = multiprocessing.get_context('fork')
-    procs = []
-    for k, (h, block) in enumerate(jobs):
-        proc = ctx.Process(target=_write_csv_part, args=(f'{path}.part{k}', h, block),
-                           daemon=True)
-        proc.start()
-        procs.append(proc)
-
-    def wait():
-        for proc in procs:
-            proc.join()
-        if any(p.exitcode != 0 for p in procs):
-            raise OSError(f'writing {path} failed')
-        with open(path + '.tmp', 'w', encoding='utf-8') as out:
-            out.write('handle,' + ','.join(SAMPLE_COLUMNS) + '\n')
-            out.flush()
-            for k in range(len(procs)):
-                with open(f'{path}.part{k}', 'r', encoding='utf-8') as part:
-                    shutil.copyfileobj(part, out, 1 << 20)
-                os.remove(f'{path}.part{k}')
-        os.replace(path + '.tmp', path)
-    return wait
 
 
 def _write_csv_part(path, handle, table_):
