@@ -31,10 +31,12 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def run(rate, duration, executor, policy, quiet=False, depth=10):
+def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
-    node = start_process(['kinematics_node', '--executor', executor, '--ros-args', '-p',
+    rt_args = ['--realtime-priority', str(rt)] if rt else []
+    node = start_process(['kinematics_node', '--executor', executor, *rt_args, '--ros-args',
+                          '-p',
                           f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0', '-p',
                           f'input_depth:={depth}'],
                          domain, os.path.join(tmp, 'node.log'))
@@ -77,7 +79,8 @@ def run(rate, duration, executor, policy, quiet=False, depth=10):
                drops=sent - received, cpu=cpu, p50=np.percentile(lat, 50),
                p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat))
     if not quiet:
-        print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}, depth {depth}: "
+        print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}, depth {depth}"
+              f"{f', SCHED_FIFO {rt}' if rt else ''}: "
               f"sent {sent}, node "
               f"received {received}, published {published} (x6 topics), drops {sent - received}"
               f" ({100 * (sent - received) / max(sent, 1):.2f} %); latency p50 "
@@ -93,14 +96,18 @@ def main():
     ap.add_argument('--executor', choices=('single', 'events'), default='events')
     ap.add_argument('--policy', default='on_any')
     ap.add_argument('--depth', type=int, default=10, help="the node's input_depth")
+    ap.add_argument('--realtime-priority', type=int, default=0, metavar='P',
+                    help='run the node with SCHED_FIFO priority P (needs the right to)')
     ap.add_argument('--find-max', action='store_true',
                     help='then search the highest rate without drops (10 s runs)')
     args = ap.parse_args()
-    run(args.rate, args.duration, args.executor, args.policy, depth=args.depth)
+    run(args.rate, args.duration, args.executor, args.policy, depth=args.depth,
+        rt=args.realtime_priority)
     if args.find_max:
         best = None
         for rate in (250, 500, 750, 1000, 1500, 2000, 3000):
-            r = run(rate, 10.0, args.executor, args.policy, depth=args.depth)
+            r = run(rate, 10.0, args.executor, args.policy, depth=args.depth,
+                    rt=args.realtime_priority)
             if r['drops'] > 0.001 * r['sent']:
                 break
             best = rate

@@ -14,6 +14,7 @@ Topics per handle H (defaults; names are parameters):
 """
 
 import math
+import os
 import sys
 import time
 from collections import Counter
@@ -456,6 +457,16 @@ def main(args=None):
     # EventsExecutor by default: on the 2-core machine it cut the drops at 1 kHz per stream
     # from 49 % to 21 % (bench/node_bench.py); --executor single is the conservative choice.
     executor_kind = 'events'
+    rt_priority = 0
+    if '--realtime-priority' in own:
+        i = own.index('--realtime-priority')
+        try:
+            rt_priority = int(own[i + 1])
+        except (IndexError, ValueError):
+            print('kinematics_node: --realtime-priority needs an integer 1-99',
+                  file=sys.stderr)
+            return 2
+        del own[i:i + 2]
     if '--executor' in own:
         i = own.index('--executor')
         executor_kind = own[i + 1] if i + 1 < len(own) else ''
@@ -463,11 +474,19 @@ def main(args=None):
             a not in ('--executor', executor_kind) for a in own):
         if '-h' in own or '--help' in own:
             print(__doc__ + '\nusage: kinematics_node [--executor single|events] '
-                  '[--ros-args -p name:=value ...]')
+                  '[--realtime-priority 1-99] [--ros-args -p name:=value ...]')
             return 0
         print(f'kinematics_node: unknown arguments {own} (usage: kinematics_node '
               f'[--executor single|events] [--ros-args ...])', file=sys.stderr)
         return 2
+    if rt_priority:
+        # SCHED_FIFO, as ros2_control does for its loop: the node is then not held off by
+        # ordinary processes (the simulator, a recorder) long enough to overflow its queues.
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+        except (PermissionError, OSError) as exc:
+            print(f'kinematics_node: cannot set SCHED_FIFO priority {rt_priority} '
+                  f'({exc}); running with the normal scheduler', file=sys.stderr)
     rclpy.init(args=argv)
     node = None
     try:
