@@ -251,7 +251,12 @@ def cmd_replay(args, out):
     out.write(f"read {total:,} messages in {summary['elapsed_s']:.2f} s "
               f"({total / max(summary['elapsed_s'], 1e-9):,.0f} messages/s)\n")
     for h, d in summary_handles.items():
-        tr = d['translational'] or {'mean': float('nan')}
+        if d['paired_samples'] == 0:
+            n_in = counts.get(d['motor_topic'], 0) + counts.get(d['encoder_topic'], 0)
+            out.write(f"{h}: no paired sample ({n_in} messages on {d['motor_topic']} and "
+                      f"{d['encoder_topic']}; rejected {sum(d['rejected'].values())})\n")
+            continue
+        tr = d['translational']
         out.write(f"{h}: {d['paired_samples']:,} paired samples, mean translational "
                   f"{tr['mean']:.3f}, {d['time_below_warning_s']:.2f} s below "
                   f"{args.warning_threshold}, visited {100 * d['coverage']['fraction']:.1f} % "
