@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from sinaflex_master_kinematics import dexterity
 from sinaflex_master_kinematics.jacobian import jacobian_rcm_world
 from sinaflex_master_kinematics.kinematics import HandleModel
 
@@ -65,9 +66,8 @@ def handle_jacobian(x, template: HandleModel) -> np.ndarray:
 
 
 def inverse_condition(J) -> float:
-    """sigma_min / sigma_max by SVD."""
-    s = np.linalg.svd(J, compute_uv=False)
-    return float(s[-1] / s[0])
+    """sigma_min / sigma_max by SVD (the optimiser's objective)."""
+    return float(dexterity.inverse_condition(dexterity.singular_values(J)))
 
 
 def maximise(family, n_params, starts, rng, maxfev=20000):
