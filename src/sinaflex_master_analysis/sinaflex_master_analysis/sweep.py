@@ -18,7 +18,7 @@ import numpy as np
 
 from sinaflex_master_kinematics.evaluation import evaluate
 from sinaflex_master_kinematics.kinematics import (HandleModel, assemble, ee_offset_entries,
-                                                   joint_trig, pose_entries)
+                                                   interference_free, joint_trig, pose_entries)
 
 SWEPT_JOINTS = ('theta1', 'theta2', 'theta3', 'yaw', 'pitch')
 DEFAULT_COUNTS = (11, 11, 11, 20, 21)
@@ -109,13 +109,15 @@ class SweepResult:
     elapsed_s: float
 
 
-def _valid_pairs(geometry, grid):
-    lo, hi = geometry.theta2_minus_theta3_rad
-    d = grid.theta2[:, None] - grid.theta3[None, :]
-    return (d >= lo) & (d <= hi)          # (n2, n3)
+def valid_pairs(geometry, grid):
+    """(n_theta2, n_theta3) mask of the pairs the interference rule allows (the core's
+    rule, applied to the grid's theta2 x theta3 plane)."""
+    q = np.zeros((len(grid.theta2), len(grid.theta3), 6))
+    q[..., 1], q[..., 2] = grid.theta2[:, None], grid.theta3[None, :]
+    return interference_free(geometry, q)
 
 
-def _index_tables(model, grid, characteristic_length_m, points=('rcm', 'ee')):
+def index_tables(model, grid, characteristic_length_m, points=('rcm', 'ee')):
     """Every reading per (theta2, theta3, yaw, pitch), computed at theta1 = roll = 0.
 
     One pass of the chain for both Jacobian points; LAPACK once per point.
@@ -170,7 +172,7 @@ def _chunk_joints(grid, flat_chunk, shape):
 
 def _iter_chunks(model, grid, chunk):
     """Yield (n_valid, slice, grid subscripts, q (n, 6), p_rcm, p_ee) chunk by chunk."""
-    flat, shape = _grid_points(grid, _valid_pairs(model.geometry, grid))
+    flat, shape = _grid_points(grid, valid_pairs(model.geometry, grid))
     rcm_table, off_table = _position_tables(model, grid)
     for start in range(0, max(flat.size, 1), chunk):
         sl = slice(start, min(start + chunk, flat.size))
@@ -201,7 +203,7 @@ def run_sweep(model: HandleModel, grid: SweepGrid, *, characteristic_length_m: f
     Jacobian's manipulability, one more LAPACK pass over the distinct configurations).
     """
     t0 = time.perf_counter()
-    tables = _index_tables(model, grid, characteristic_length_m, points)
+    tables = index_tables(model, grid, characteristic_length_m, points)
     with_roll = len(grid.roll) > 0
     q = p_ee = p_rcm = None
     readings = {}

@@ -10,7 +10,7 @@ import yaml
 from . import plots
 from .ceiling import ANALYTIC_BOUND
 from .report import img, page, table, write_json_atomic, write_npz, write_text_atomic
-from .sweep import READINGS, _index_tables, _valid_pairs, envelope, index_statistics
+from .sweep import READINGS, index_tables, valid_pairs, envelope, index_statistics
 
 PAPER = {'points': 508_200, 'extent_mm': [574.0, 484.0, 560.0], 'gci': 0.44,
          'index_range': [0.1, 0.9], 'fraction_above_0_44': 0.5}
@@ -36,24 +36,24 @@ def reading_statistics(model, grid, characteristic_length_m, sweep_readings=None
     so statistics over the distinct (theta2, theta3, yaw, pitch) entries equal those over the
     grid points exactly.
     """
-    valid = _valid_pairs(model.geometry, grid)
+    valid = valid_pairs(model.geometry, grid)
     if sweep_readings is not None:
         out = {name: index_statistics(v) for name, v in sweep_readings.items()
                if name != 'yoshikawa'}
     else:
         out = {name: index_statistics(t[valid]) for name, t in
-               _index_tables(model, grid, characteristic_length_m).items()
+               index_tables(model, grid, characteristic_length_m).items()
                if name != 'yoshikawa'}
     by_unit = {}
     for unit, length in UNIT_LENGTHS:
         if length == characteristic_length_m and sweep_readings is not None:
             by_unit[unit] = {k: out[k] for k in ('manipulability', 'manipulability_ee')}
             continue
-        t = _index_tables(model, grid, length)
+        t = index_tables(model, grid, length)
         by_unit[unit] = {'manipulability': index_statistics(t['manipulability'][valid]),
                          'manipulability_ee': index_statistics(t['manipulability_ee'][valid])}
     natural = model.geometry.upper_arm_length_m
-    t = _index_tables(model, grid, natural)
+    t = index_tables(model, grid, natural)
     by_unit[f'L1 = {natural:.4f} m'] = {
         'manipulability': index_statistics(t['manipulability'][valid]),
         'manipulability_ee': index_statistics(t['manipulability_ee'][valid])}
