@@ -288,6 +288,8 @@ def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy
             rejected[result.reason] += 1
         else:
             paired.add(result)
+    if pairer.resets:
+        noted['stamp_reset'] += pairer.resets
     return paired, rejected, noted
 
 

@@ -9,6 +9,7 @@ sinaflex_kinematics:
     pairing_policy: on_any            # on_any | on_motor | on_encoder | timer
     timer_rate_hz: 1000.0             # only with pairing_policy: timer
     max_skew_s: 0.02                  # motor/encoder samples further apart are not paired
+    stamp_reset_s: 1.0                # a stamp this far back = driver restart: re-pair
     input_qos: sensor_data            # sensor_data (best effort) | reliable
     input_depth: 10
     output_depth: 10

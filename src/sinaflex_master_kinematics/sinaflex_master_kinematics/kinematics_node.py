@@ -40,8 +40,8 @@ from .spinning import spin_until_shutdown
 from .evaluation import evaluate
 from .geometry import GeometryError, load_geometry
 from .kinematics import HandleModel, link_points, quaternion_from_rotation
-from .pairing import (NOTE_REASONS, OUT_OF_LIMITS, POLICIES, REJECTION_REASONS, HandlePairer,
-                      PairedSample, Rejection, validate_sample)
+from .pairing import (NOTE_REASONS, OUT_OF_LIMITS, POLICIES, REJECTION_REASONS, STAMP_RESET,
+                      HandlePairer, PairedSample, Rejection, validate_sample)
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
 SINGULARITY_INDICES = ('manipulability', 'translational', 'rotational')
@@ -103,7 +103,8 @@ class KinematicsNode(Node):
         for h in p['handles']:
             ch = HandleChannel(h, HandleModel.from_geometry(self.geometry, h),
                                HandlePairer(p['pairing_policy'],
-                                            int(round(p['max_skew_s'] * 1e9))))
+                                            int(round(p['max_skew_s'] * 1e9)),
+                                            int(round(p['stamp_reset_s'] * 1e9))))
             topic = p['topic_prefix_format'].format(handle=h)
             for stream in ('motor', 'encoder'):
                 self.create_subscription(
@@ -164,6 +165,9 @@ class KinematicsNode(Node):
           float_range=(1.0, 5000.0))
         d('max_skew_s', 0.02, 'largest motor/encoder stamp difference that is paired [s]',
           float_range=(0.0, 1.0))
+        d('stamp_reset_s', 1.0, 'a stamp this far behind its stream\'s last one is a driver '
+          'restart: pairing restarts instead of rejecting every later sample [s]',
+          float_range=(0.001, 3600.0))
         d('input_qos', 'sensor_data', 'input QoS: sensor_data (best effort) or reliable',
           read_only=True)
         d('input_depth', 10, 'input queue depth', read_only=True, int_range=(1, 1000))
@@ -188,7 +192,8 @@ class KinematicsNode(Node):
 
     def _params(self):
         names = ['geometry_file', 'handles', 'topic_prefix_format', 'base_frame',
-                 'pairing_policy', 'timer_rate_hz', 'max_skew_s', 'input_qos', 'input_depth',
+                 'pairing_policy', 'timer_rate_hz', 'max_skew_s', 'stamp_reset_s',
+                 'input_qos', 'input_depth',
                  'output_depth', 'input_deadline_s', 'singularity_index',
                  'singularity_enter_threshold', 'singularity_leave_threshold',
                  'characteristic_length_m', 'diagnostics_rate_hz', 'markers_rate_hz',
@@ -219,6 +224,7 @@ class KinematicsNode(Node):
         self.p = new
         for ch in self.channels.values():
             ch.pairer.max_skew_ns = int(round(new['max_skew_s'] * 1e9))
+            ch.pairer.reset_after_ns = int(round(new['stamp_reset_s'] * 1e9))
         return SetParametersResult(successful=True)
 
     @staticmethod
@@ -257,7 +263,13 @@ class KinematicsNode(Node):
             return
         for note in sample.notes:
             ch.noted[note] += 1
+        resets = ch.pairer.resets
         result = ch.pairer.offer(sample)
+        if ch.pairer.resets != resets:
+            ch.noted[STAMP_RESET] += 1
+            self.get_logger().warn(f'{ch.name} {stream}: stamp jumped back by more than '
+                                   f'{self.p["stamp_reset_s"]} s (driver restart or clock '
+                                   f'reset): pairing restarted')
         self._handle_pair_result(ch, stream, result)
 
     def _on_timer(self):

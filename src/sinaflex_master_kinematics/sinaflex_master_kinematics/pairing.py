@@ -30,7 +30,8 @@ REJECTION_REASONS = (NON_FINITE, MISSING_JOINT, DUPLICATE_JOINT, LENGTH_MISMATCH
 # Noted but not rejections: the sample is used.
 UNKNOWN_JOINT = 'unknown_joint_ignored'
 OUT_OF_LIMITS = 'out_of_limits'
-NOTE_REASONS = (UNKNOWN_JOINT, OUT_OF_LIMITS)
+STAMP_RESET = 'stamp_reset'
+NOTE_REASONS = (UNKNOWN_JOINT, OUT_OF_LIMITS, STAMP_RESET)
 
 STREAMS = ('motor', 'encoder')
 POLICIES = ('on_any', 'on_motor', 'on_encoder', 'timer')
@@ -176,9 +177,14 @@ class HandlePairer:
 
     policy: str = 'on_any'
     max_skew_ns: int = 20_000_000
+    # A stamp this far behind the stream's last one is a driver restart or a clock reset,
+    # not a late sample: both streams start afresh (noted as STAMP_RESET) instead of every
+    # later sample being rejected until the clock catches up with the old one.
+    reset_after_ns: int = 1_000_000_000
     latest: Dict[str, Optional[StreamSample]] = field(
         default_factory=lambda: {'motor': None, 'encoder': None})
     last_paired_stamp_ns: int = 0
+    resets: int = 0
 
     def __post_init__(self):
         if self.policy not in POLICIES:
@@ -194,9 +200,13 @@ class HandlePairer:
         latest = self.latest
         previous = latest[sample.stream]
         if previous is not None and sample.stamp_ns <= previous.stamp_ns:
-            return Rejection(STAMP_BACKWARDS,
-                             f'{sample.stream} stamp {sample.stamp_ns} ns is not after the '
-                             f'previous {previous.stamp_ns} ns')
+            if previous.stamp_ns - sample.stamp_ns <= self.reset_after_ns:
+                return Rejection(STAMP_BACKWARDS,
+                                 f'{sample.stream} stamp {sample.stamp_ns} ns is not after '
+                                 f'the previous {previous.stamp_ns} ns')
+            latest['motor'] = latest['encoder'] = None
+            self.last_paired_stamp_ns = 0
+            self.resets += 1
         latest[sample.stream] = sample
         if sample.stream not in self._triggers:
             return None

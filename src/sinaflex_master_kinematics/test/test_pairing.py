@@ -129,3 +129,16 @@ def test_batch_validation_gives_the_same_outcome_as_one_by_one(geometry):
                 assert notes == one.notes
     j, r, _ = validate_samples(geometry, 'motor', [1, 2], MOTOR, np.zeros((2, 2)))
     assert all(x.reason == LENGTH_MISMATCH for x in r)
+
+
+def test_a_clock_reset_restarts_pairing_instead_of_blocking_it():
+    p = HandlePairer('on_any', 20 * MS)
+    p.offer(sample('motor', 5000))
+    assert isinstance(p.offer(sample('encoder', 5001)), PairedSample)
+    # 10 ms back: a late sample, rejected.
+    assert p.offer(sample('motor', 4990)).reason == STAMP_BACKWARDS
+    # 4 s back: the driver restarted. Pairing starts afresh from the new clock.
+    assert p.offer(sample('motor', 1000)) is None and p.resets == 1
+    assert p.latest['encoder'] is None
+    out = p.offer(sample('encoder', 1001))
+    assert isinstance(out, PairedSample) and out.stamp_ns == 1001 * MS
