@@ -70,6 +70,7 @@ class HandleChannel:
         self.stale = False
         self.near_singular = False
         self.last_state = None
+        self.last_stamp_ns = None     # stamp of the last output (its input's)
         self.last_out_of_limits = False
         self.rate_window = (time.monotonic(), Counter(), 0)
         self.publishers = {}
@@ -346,6 +347,7 @@ class KinematicsNode(Node):
                                                                     paired.gripper_rad))
         ch.published += 1
         ch.last_state = state
+        ch.last_stamp_ns = paired.stamp_ns
 
     def _publish_markers(self):
         markers = MarkerArray()
@@ -426,6 +428,10 @@ class KinematicsNode(Node):
                 'time_since_last_encoder_s': f"{self._silence_s(ch, 'encoder'):.3f}",
                 'near_singular': ch.near_singular,
                 'stale': ch.stale,
+                # Wall clock minus the last input stamp: large when the drivers' clock is
+                # not synchronised with this machine's (their stamps are still used).
+                'input_stamp_age_ms': ('n/a' if ch.last_stamp_ns is None else
+                                       f'{(time.time_ns() - ch.last_stamp_ns) / 1e6:.1f}'),
             }
             for reason in REJECTION_REASONS + ('malformed', 'non_finite_output'):
                 values[f'rejected_{reason}'] = ch.rejected[reason]
@@ -455,6 +461,9 @@ class KinematicsNode(Node):
             problems.append('near singularity')
         if ch.last_out_of_limits:
             problems.append('joints out of limits')
+        if ch.last_stamp_ns is not None and \
+                abs(time.time_ns() - ch.last_stamp_ns) > 1_000_000_000 and not ch.stale:
+            problems.append('input stamps more than 1 s off this clock (clocks not in sync?)')
         if sum(ch.rejected.values()):
             problems.append('rejected: ' + ', '.join(f'{k} {v}' for k, v in
                                                      sorted(ch.rejected.items())))
