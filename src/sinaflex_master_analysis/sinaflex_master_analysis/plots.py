@@ -113,17 +113,23 @@ def study_plot(values, rows, key, path):
 
 
 def replay_timeline(series, index_name, threshold, path):
-    """An index over time per handle, with the time below the threshold shaded."""
-    fig, axes = plt.subplots(len(series), 1, figsize=(11, 2.6 * len(series)), sharex=True,
+    """Per handle: the full-J manipulability and the warning index over time, with the time
+    the warning index spends below the threshold shaded. ``series``: handle -> (t [s],
+    manipulability, warning index)."""
+    fig, axes = plt.subplots(len(series), 1, figsize=(11, 2.8 * len(series)), sharex=True,
                              squeeze=False)
-    for ax, (handle, (t, v)) in zip(axes[:, 0], series.items()):
-        ax.plot(t, v, lw=0.6)
-        ax.axhline(threshold, color='tab:red', ls='--', lw=1)
+    for ax, (handle, (t, manip, v)) in zip(axes[:, 0], series.items()):
+        ax.plot(t, manip, lw=0.6, label='manipulability (full J)')
+        if index_name != 'manipulability':
+            ax.plot(t, v, lw=0.6, label=index_name)
+        ax.axhline(threshold, color='tab:red', ls='--', lw=1,
+                   label=f'warning: {index_name} < {threshold}')
         if len(t):
             ax.fill_between(t, 0, 1, where=v < threshold, color='tab:red', alpha=0.15,
                             transform=ax.get_xaxis_transform(), step='post')
-        ax.set_ylabel(f'{handle}\n{index_name}')
+        ax.set_ylabel(handle)
         ax.set_ylim(0, 1)
+        ax.legend(loc='upper right', fontsize=8)
     axes[-1, 0].set_xlabel('time [s]')
     fig.tight_layout()
     return save(fig, path)

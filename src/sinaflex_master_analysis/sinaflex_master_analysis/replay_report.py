@@ -125,7 +125,8 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
     if figures and any(len(hr.t_ns) for hr in handles.values()):
         t0 = min(int(hr.t_ns[0]) for hr in handles.values() if len(hr.t_ns))
         pngs['timeline.png'] = plots.replay_timeline(
-            {h: ((hr.t_ns - t0) / 1e9, hr.indices[warning_index]) for h, hr in handles.items()},
+            {h: ((hr.t_ns - t0) / 1e9, hr.indices['manipulability'], hr.indices[warning_index])
+             for h, hr in handles.items()},
             warning_index, threshold, os.path.join(out_dir, 'timeline.png'))
         cloud = summary.get('_cloud')
         pngs['paths.png'] = plots.replay_paths(
