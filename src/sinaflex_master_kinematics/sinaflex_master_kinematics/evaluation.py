@@ -39,17 +39,24 @@ class HandleState:
 def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=True):
     c, s = joint_trig(q)
     r, p_rcm, p_ee, j_rcm = chain_entries(model, c, s)
-    j_rcm_a = assemble(j_rcm, (6, 6))
-    j_ee = j_ee_a = None
+    j_ee = None
     if ee_jacobian or index_point == 'ee':
         j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm)))
-        j_ee_a = assemble(j_ee, (6, 6))
+    if q.ndim == 1:
+        # One array for everything, sliced into views: one numpy call instead of five.
+        flat = np.array(r + p_rcm + p_ee + j_rcm + (j_ee or ()), dtype=float)
+        R, p_rcm_a, p_ee_a = flat[:9].reshape(3, 3), flat[9:12], flat[12:15]
+        j_rcm_a = flat[15:51].reshape(6, 6)
+        j_ee_a = flat[51:].reshape(6, 6) if j_ee is not None else None
+    else:
+        R, p_rcm_a, p_ee_a = assemble(r, (3, 3)), assemble(p_rcm, (3,)), assemble(p_ee, (3,))
+        j_rcm_a = assemble(j_rcm, (6, 6))
+        j_ee_a = assemble(j_ee, (6, 6)) if j_ee is not None else None
     if index_point == 'rcm':
         idx = indices_from_entries(j_rcm, j_rcm_a, characteristic_length_m)
     else:
         idx = indices_from_entries(j_ee, j_ee_a, characteristic_length_m)
-    return (assemble(r, (3, 3)), assemble(p_rcm, (3,)), assemble(p_ee, (3,)), j_rcm_a,
-            j_ee_a, idx)
+    return R, p_rcm_a, p_ee_a, j_rcm_a, j_ee_a, idx
 
 
 def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
@@ -64,7 +71,8 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     """
     if index_point not in JACOBIAN_POINTS:
         raise ValueError(f'index_point must be one of {JACOBIAN_POINTS}, got {index_point!r}')
-    check_characteristic_length(characteristic_length_m)
+    if characteristic_length_m != 1.0:
+        check_characteristic_length(characteristic_length_m)
     q = as_joint_array(q)
     geometry = model.geometry
     if q.ndim == 1:
