@@ -96,6 +96,7 @@ class KinematicsNode(Node):
             raise SystemExit(f'kinematics_node: pairing_policy must be one of {POLICIES}')
         self.p = p
         self.started = time.monotonic()
+        self._last_warned = {}
         in_qos = self._input_qos(p)
         out_qos = QoSProfile(depth=p['output_depth'], reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST,
@@ -246,9 +247,15 @@ class KinematicsNode(Node):
     # --- inputs ---------------------------------------------------------------------------
     def _reject(self, ch, stream, rejection: Rejection):
         ch.rejected[rejection.reason] += 1
-        self.get_logger().warn(f'{ch.name} {stream}: rejected ({rejection.reason}): '
-                               f'{rejection.detail}',
-                               throttle_duration_sec=self.p['log_throttle_s'])
+        # Throttled per handle and reason (rclpy throttles per call site, which would let a
+        # flood of one reason hide the first occurrence of another).
+        key = (ch.name, rejection.reason)
+        now = time.monotonic()
+        if now - self._last_warned.get(key, -math.inf) >= self.p['log_throttle_s']:
+            self._last_warned[key] = now
+            self.get_logger().warn(f'{ch.name} {stream}: rejected ({rejection.reason}, '
+                                   f'{ch.rejected[rejection.reason]} so far): '
+                                   f'{rejection.detail}')
 
     def _on_joint_state(self, ch, stream, msg):
         ch.received[stream] += 1
