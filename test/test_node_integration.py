@@ -100,7 +100,7 @@ def test_outputs_equal_the_core_for_both_handles(system):
 
 
 def test_every_bad_input_is_counted_and_never_yields_nan(system):
-    h, proc, _ = system
+    h, proc, log = system
     handle = 'right'
     base = time.time_ns() + 10_000_000_000
     nan = float('nan')
@@ -148,6 +148,13 @@ def test_every_bad_input_is_counted_and_never_yields_nan(system):
     level, message, _ = h.latest_diagnostics(handle)
     assert level >= 1 and ('rejected' in message or 'stale' in message)
     assert proc.poll() is None
+    # Each reason is logged at least once (throttled per reason, not per call site).
+    text = log.read_text()
+    for reason in ('non_finite_position', 'missing_joint', 'duplicate_joint_name',
+                   'length_mismatch', 'zero_stamp', 'stamp_backwards', 'skew_too_large'):
+        assert f'right motor: rejected ({reason}' in text or \
+            f'right encoder: rejected ({reason}' in text, reason
+    assert 'joints outside their limits' in text
 
 
 def test_fuzzed_joint_states_leave_the_node_alive_and_publishing(system):
