@@ -51,7 +51,18 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
     for key in list(obs.received):
         obs.received[key].clear()
     c0, t0 = cpu_seconds(node.pid), time.monotonic()
-    obs.spin(duration)
+    node_lat = []
+    end = time.monotonic() + duration
+    n_diag = 0
+    while time.monotonic() < end:
+        obs.spin(0.05)
+        diags = obs.received['diagnostics']
+        for _, arr in diags[n_diag:]:
+            for st in arr.status:
+                kv = {k.key: k.value for k in st.values}
+                if 'latency_stamp_to_publish_p99_ms' in kv:
+                    node_lat.append(float(kv['latency_stamp_to_publish_p99_ms']))
+        n_diag = len(diags)
     t_end = time.monotonic()
     cpu = (cpu_seconds(node.pid) - c0) / (t_end - t0) * 100
     sim.wait(timeout=30)
@@ -75,7 +86,9 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
     received = sum(int(d['received_motor']) + int(d['received_encoder'])
                    for d in diag.values())
     published = sum(int(d['published']) for d in diag.values())
-    out = dict(rate=rate, sent=sent, received=received, published=published,
+    # Per-second p99s from the node's diagnostics (the first window holds the start-up).
+    node_p99 = float(np.median(node_lat[1:])) if len(node_lat) > 1 else float('nan')
+    out = dict(rate=rate, sent=sent, received=received, published=published, node_p99=node_p99,
                drops=sent - received, cpu=cpu, p50=np.percentile(lat, 50),
                p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat))
     if not quiet:
@@ -85,7 +98,8 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
               f"received {received}, published {published} (x6 topics), drops {sent - received}"
               f" ({100 * (sent - received) / max(sent, 1):.2f} %); latency p50 "
               f"{out['p50']:.2f} ms, p99 {out['p99']:.2f} ms, max {out['max']:.1f} ms "
-              f"({len(lat)} outputs); node CPU {cpu:.0f} %")
+              f"({len(lat)} outputs); inside the node (stamp to publish) p99 {node_p99:.2f} ms "
+              f"(median of its 1-s windows); node CPU {cpu:.0f} %")
     return out
 
 

@@ -17,7 +17,7 @@ import math
 import os
 import sys
 import time
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 import rclpy
@@ -71,6 +71,8 @@ class HandleChannel:
         self.near_singular = False
         self.last_state = None
         self.last_stamp_ns = None     # stamp of the last output (its input's)
+        # Input stamp -> publish [ns] of the outputs since the last diagnostics.
+        self.latency_ns = deque(maxlen=20000)
         self.last_out_of_limits = False
         self.rate_window = (time.monotonic(), Counter(), 0)
         self.publishers = {}
@@ -355,6 +357,7 @@ class KinematicsNode(Node):
         ch.published += 1
         ch.last_state = state
         ch.last_stamp_ns = paired.stamp_ns
+        ch.latency_ns.append(time.time_ns() - paired.stamp_ns)
 
     def _publish_markers(self):
         markers = MarkerArray()
@@ -440,6 +443,11 @@ class KinematicsNode(Node):
                 'input_stamp_age_ms': ('n/a' if ch.last_stamp_ns is None else
                                        f'{(time.time_ns() - ch.last_stamp_ns) / 1e6:.1f}'),
             }
+            if ch.latency_ns:
+                lat = np.percentile(np.array(ch.latency_ns), (50, 99)) / 1e6
+                values['latency_stamp_to_publish_p50_ms'] = f'{lat[0]:.3f}'
+                values['latency_stamp_to_publish_p99_ms'] = f'{lat[1]:.3f}'
+                ch.latency_ns.clear()
             for reason in REJECTION_REASONS + ('malformed', 'non_finite_output'):
                 values[f'rejected_{reason}'] = ch.rejected[reason]
             for note in NOTE_REASONS:
