@@ -9,7 +9,7 @@ from sinaflex_master_kinematics.kinematics import HandleModel
 
 from . import plots
 from .report import img, page, table, write_json_atomic, write_npz, write_text_atomic
-from .sweep import grid_positions, make_grid
+from .sweep import grid_positions, index_statistics, make_grid
 
 VOXEL_M = 0.02
 
@@ -41,12 +41,11 @@ def coverage(model: HandleModel, p_ee_m):
 
 
 def stats(v):
-    """min/mean/quantiles of an index."""
+    """min/mean/max/quantiles of an index (the sweep's statistics, named for a session)."""
     if len(v) == 0:
         return None
-    return {'min': float(v.min()), 'mean': float(v.mean()), 'max': float(v.max()),
-            'quantiles': {f'p{k:02d}': float(np.percentile(v, k)) for k in (1, 5, 25, 50, 75,
-                                                                            95, 99)}}
+    s = index_statistics(v)
+    return {'min': s['min'], 'mean': s['gci'], 'max': s['max'], 'quantiles': s['quantiles']}
 
 
 SAMPLE_COLUMNS = ('t_s', 'theta1', 'theta2', 'theta3', 'yaw', 'pitch', 'roll', 'gripper',

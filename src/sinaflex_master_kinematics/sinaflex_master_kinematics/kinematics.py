@@ -124,11 +124,17 @@ def rotation_base_0g_entries(model: HandleModel, c, s):
     return r_ee1 if model.mount_is_identity else matmul3(r_ee1, model.ee1_R_0g)
 
 
+def arm_point_entries(model: HandleModel, c, s, reach, height):
+    """A point of the arm plane (reach along y1, height along z above the shoulder) in the
+    base frame, right-handed chain (before mirroring) [m]: ``p0 + Rz(theta1) [0, r, h]``."""
+    p0 = model.shoulder_offset_m
+    return (p0[0] - s[0] * reach, p0[1] + c[0] * reach, p0[2] + height)
+
+
 def rcm_position_entries(model: HandleModel, c, s):
     """``p_rcm`` of the right-handed chain (before mirroring) [m], 3 entries."""
     reach, height = arm_reach_height(model, c, s)
-    p0 = model.shoulder_offset_m
-    return (p0[0] - s[0] * reach, p0[1] + c[0] * reach, p0[2] + height)
+    return arm_point_entries(model, c, s, reach, height)
 
 
 def arm_reach_height(model: HandleModel, c, s):
@@ -206,13 +212,12 @@ def link_points(model: HandleModel, q) -> np.ndarray:
     q = as_joint_array(q)
     c, s = joint_trig(q)
     g = model.geometry
-    p0 = model.shoulder_offset_m
     l1, l2 = g.upper_arm_length_m, g.forearm_length_m
     elbow = (l1 * s[1], l1 * c[1])
     ee1 = (elbow[0] + l2 * c[2], elbow[1] - l2 * s[2])
     pts = []
     for reach, height in ((0.0 * c[0], 0.0 * c[0]), elbow, ee1):
-        p = (p0[0] - s[0] * reach, p0[1] + c[0] * reach, p0[2] + height)
+        p = arm_point_entries(model, c, s, reach, height)
         pts.extend(mirror_vector(p) if model.mirrored else p)
     _, p_rcm, p_ee = pose_entries(model, c, s)
     pts.extend(p_rcm)
