@@ -254,8 +254,14 @@ def test_simulator_faults_reach_the_node_diagnostics(tmp_path):
     h = Harness(domain, outputs=('dexterity',))
     try:
         assert h.spin_until(lambda: h.received[('right', 'dexterity')], 20)
-        assert h.spin_until(lambda: (h.latest_diagnostics('left') or (0, '', {}))[2]
-                            .get('stale') == 'True', 15)
+        # One diagnostics report with the left handle stale and the right one fed (a single
+        # sample could catch a scheduling hiccup of the simulator on a loaded machine).
+
+        def left_stale_right_fed():
+            left, right = h.latest_diagnostics('left'), h.latest_diagnostics('right')
+            return bool(left and right and left[2].get('stale') == 'True'
+                        and right[2].get('stale') == 'False')
+        assert h.spin_until(left_stale_right_fed, 15)
         d = h.latest_diagnostics('right')
         assert d[2]['stale'] == 'False'
         assert int(d[2]['rejected_non_finite_position']) > 0
