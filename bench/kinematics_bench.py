@@ -7,7 +7,7 @@ Prints
 - scalar latency of one evaluation (FK + RCM and EE Jacobians + all indices) [us], median/p99,
 - batched throughput over 508,200 random configurations [configurations/s, wall time] with
   and without keeping the (N, 6, 6) Jacobians, and the peak memory of each batch (tracemalloc),
-- the time of each stage of the batch, so that the LAPACK share is visible.
+- the time of each stage of the batch, and the arrowhead solver against LAPACK.
 """
 
 import argparse
@@ -19,6 +19,7 @@ import tracemalloc
 
 import numpy as np
 
+from sinaflex_master_kinematics import dexterity
 from sinaflex_master_kinematics.dexterity import gram_singular_values
 from sinaflex_master_kinematics.evaluation import evaluate
 from sinaflex_master_kinematics.geometry import load_geometry
@@ -78,21 +79,36 @@ def main():
               f'{best:.3f} s, {args.n / best:,.0f} configurations/s, '
               f'peak {peak / 2**20:.0f} MiB')
 
-    # Stage split of the batch (chunks of 16384, as evaluate does).
+    # Stage split of the batch (chunks of 16384, as evaluate does): the 6x6 extreme
+    # eigenvalues by the arrowhead solver against LAPACK on the same Jacobians.
     chunk = 16384
-    t_fk = t_lapack = 0.0
+    t_fk = t_lapack = t_arrow = t_blocks = 0.0
+    uncertified = 0
+    xp = dexterity.ARRAY_MATH
     for i in range(0, args.n, chunk):
         qc = q[i:i + chunk]
         t0 = time.perf_counter()
         c, s = joint_trig(qc)
         _, _, _, jac = chain_entries(model, c, s)
-        J = np.moveaxis(np.array(jac).reshape(6, 6, -1), -1, 0)
         t1 = time.perf_counter()
+        trans, rot = (dexterity._block_eigenvalues(jac, 0, xp),
+                      dexterity._block_eigenvalues(jac, 3, xp))
+        t2 = time.perf_counter()
+        ok = dexterity.arrowhead_extreme_eigenvalues(*dexterity.rcm_gram_arrowhead(jac),
+                                                     upper=trans[0] + rot[0])[2]
+        t3 = time.perf_counter()
+        J = np.moveaxis(np.array(jac).reshape(6, 6, -1), -1, 0)
+        t4 = time.perf_counter()
         gram_singular_values(J)
-        t_lapack += time.perf_counter() - t1
+        t_lapack += time.perf_counter() - t4
         t_fk += t1 - t0
-    print(f'stages: FK + Jacobian entries {t_fk:.3f} s, full 6x6 singular values (LAPACK '
-          f'eigvalsh of J J^T) {t_lapack:.3f} s')
+        t_blocks += t2 - t1
+        t_arrow += t3 - t2
+        uncertified += int(np.count_nonzero(~ok))
+    print(f'stages: FK + Jacobian entries {t_fk:.3f} s, 3x3 block eigenvalues {t_blocks:.3f} s, '
+          f'6x6 extremes by the arrowhead solver {t_arrow:.3f} s ({uncertified:,} rows '
+          f'= {100 * uncertified / args.n:.1f} % left to LAPACK), the same by LAPACK eigvalsh '
+          f'of J J^T {t_lapack:.3f} s')
 
 
 def _timed(fn):

@@ -119,6 +119,181 @@ def sym3_eigenvalues(a11, a22, a33, a12, a13, a23, xp=ARRAY_MATH):
     return big, 3.0 * q - big - small, small
 
 
+_SQRT_HALF = 0.7071067811865476
+_EPS = float(np.finfo(float).eps)
+
+
+def rcm_gram_arrowhead(entries):
+    """``J^T J`` of an RCM Jacobian (36 row-major entries) as a 6x6 arrowhead matrix.
+
+    The Jacobian at the RCM has a structure that makes most of its column Gram vanish: the
+    gimbal columns have no linear part; theta2 has no angular part; theta1 moves the RCM
+    normal to the arm plane (where theta3 moves it) about an axis normal to theta3's; the
+    gimbal axes are unit vectors with yaw _|_ pitch _|_ roll. So G12 = G13 = G24 = G25 =
+    G26 = G45 = G56 = 0 and G44 = G55 = G66 = 1, and in the basis
+    (theta1, theta3 | theta2, (yaw + roll)/sqrt2, (yaw - roll)/sqrt2, pitch)
+    ``G = [[diag(h1, h3), B^T], [B, diag(d)]]`` with d = (G22, 1 + s, 1 - s, 1), s = G46.
+    Row scaling by a characteristic length keeps the structure. Returns (h1, h3, d, b1, b3):
+    b1 and b3 are the border columns (4 entries each; b1[0] is exactly 0 and given as None).
+    """
+    def col(k, rows):
+        return [entries[6 * r + k] for r in rows]
+
+    v, w, every = (0, 1, 2), (3, 4, 5), range(6)
+
+    def dot(a, b, rows):
+        x, y = col(a, rows), col(b, rows)
+        acc = x[0] * y[0]
+        for xi, yi in zip(x[1:], y[1:]):
+            acc = acc + xi * yi
+        return acc
+
+    h1, h3 = dot(0, 0, every), dot(2, 2, every)
+    g14, g15, g16 = dot(0, 3, w), dot(0, 4, w), dot(0, 5, w)
+    g34, g35, g36 = dot(2, 3, w), dot(2, 4, w), dot(2, 5, w)
+    s = dot(3, 5, w)
+    d = (dot(1, 1, v), 1.0 + s, 1.0 - s, 1.0 + 0.0 * s)
+    b1 = (None, (g14 + g16) * _SQRT_HALF, (g14 - g16) * _SQRT_HALF, g15)
+    b3 = (dot(1, 2, v), (g34 + g36) * _SQRT_HALF, (g34 - g36) * _SQRT_HALF, g35)
+    return h1, h3, d, b1, b3
+
+
+class _Arrowhead:
+    """The arrowhead ``[[diag(h1, h3), B^T], [B, diag(d)]]`` through its 2x2 Schur complement
+    ``S(x) = diag(h1, h3) - x - B^T (d - x)^-1 B``: ``det(G - x) = det S(x) prod(d - x)``."""
+
+    def __init__(self, h1, h3, d, p11, p33, p13):
+        # p11, p33, p13: products b1 b1, b3 b3, b1 b3 of the border (None = structural 0).
+        self.h1, self.h3, self.d, self.p11, self.p33, self.p13 = h1, h3, d, p11, p33, p13
+
+    @classmethod
+    def from_border(cls, h1, h3, d, b1, b3):
+        """From the border columns b1, b3 (as returned by :func:`rcm_gram_arrowhead`)."""
+        return cls(h1, h3, list(d), [None if b is None else b * b for b in b1],
+                   [b * b for b in b3], [None if a is None else a * b for a, b in zip(b1, b3)])
+
+    def _map(self, f):
+        def g(a):
+            return None if a is None else f(a)
+        return _Arrowhead(g(self.h1), g(self.h3), [g(x) for x in self.d],
+                          [g(x) for x in self.p11], [g(x) for x in self.p33],
+                          [g(x) for x in self.p13])
+
+    def astype(self, dtype):
+        """The same matrices in another float type."""
+        return self._map(lambda a: a.astype(dtype))
+
+    def take(self, rows):
+        """The matrices of the given rows (a boolean mask or indices)."""
+        return self._map(lambda a: a[rows])
+
+    def _sums(self, ws):
+        s11 = s13 = None
+        for wi, p11, p13 in zip(ws, self.p11, self.p13):
+            if p11 is not None:
+                s11 = wi * p11 if s11 is None else s11 + wi * p11
+                s13 = wi * p13 if s13 is None else s13 + wi * p13
+        s33 = ws[0] * self.p33[0]
+        for wi, p33 in zip(ws[1:], self.p33[1:]):
+            s33 = s33 + wi * p33
+        return s11, s33, s13
+
+    def schur(self, x):
+        """(trace, determinant) of S(x)."""
+        s11, s33, s13 = self._sums([1.0 / (di - x) for di in self.d])
+        a, c = self.h1 - x - s11, self.h3 - x - s33
+        return a + c, a * c - s13 * s13
+
+    def laguerre_step(self, x):
+        """One step of Laguerre's method on det(G - x) (cubic convergence; from outside the
+        spectrum it moves monotonically towards the nearest extreme eigenvalue)."""
+        w = [1.0 / (di - x) for di in self.d]
+        w2 = [wi * wi for wi in w]
+        a11, a33, a13 = self._sums(w)
+        b11, b33, b13 = self._sums(w2)
+        c11, c33, c13 = self._sums([wi * wj for wi, wj in zip(w, w2)])
+        s11, s33, s13 = self.h1 - x - a11, self.h3 - x - a33, -a13      # S
+        t11, t33, t13 = -1.0 - b11, -1.0 - b33, -b13                   # S'
+        inv = 1.0 / (s11 * s33 - s13 * s13)
+        q11, q12 = (s33 * t11 - s13 * t13) * inv, (s33 * t13 - s13 * t33) * inv  # S^-1 S'
+        q21, q22 = (s11 * t13 - s13 * t11) * inv, (s11 * t33 - s13 * t13) * inv
+        tr_u = -2.0 * (s33 * c11 + s11 * c33 - 2.0 * s13 * c13) * inv    # tr(S^-1 S'')
+        sw, sw2 = w[0] + w[1] + w[2] + w[3], w2[0] + w2[1] + w2[2] + w2[3]
+        g = q11 + q22 - sw                                    # (log det)'
+        h = q11 * q11 + 2.0 * q12 * q21 + q22 * q22 + sw2 - tr_u  # -(log det)''
+        disc = np.sqrt(np.maximum(5.0 * (6.0 * h - g * g), 0.0))
+        return x - 6.0 / (g + np.copysign(disc, g))
+
+    def laguerre(self, x, steps, settled=1e-6):
+        """``steps`` Laguerre steps from x; after the second, only the rows still moving by
+        more than ``settled`` (relative) are stepped on (the rest have converged)."""
+        x = x.copy()
+        rows, arrow, xr = None, self, x
+        for k in range(steps):
+            xn = arrow.laguerre_step(xr)
+            # An exact root makes det S = 0 and the step NaN: keep the root.
+            xn = np.where(np.isnan(xn), xr, xn)
+            if rows is None:
+                x[:] = xn
+            else:
+                x[rows] = xn
+            if k + 1 == steps:
+                break
+            if k >= 1:
+                moving = ~(np.abs(xn - xr) <= settled * np.abs(xn))   # NaN keeps moving
+                if 2 * np.count_nonzero(moving) < moving.size:   # else copying costs more
+                    rows = np.flatnonzero(moving) if rows is None else rows[moving]
+                    if rows.size == 0:
+                        break
+                    arrow, xn = arrow.take(moving), xn[moving]
+            xr = xn
+        return x
+
+
+def arrowhead_extreme_eigenvalues(h1, h3, d, b1, b3, upper=None, rtol=1e-12,
+                                  steps=(3, 5)):
+    """(smallest, largest, certified) eigenvalues of a batch of arrowheads (see
+    :func:`rcm_gram_arrowhead`), vectorised, about 3x faster than LAPACK on the 6x6.
+
+    Laguerre's method from outside the spectrum: from ``upper`` (an upper bound of the
+    largest eigenvalue; Weyl's ``max(h, d) + |B|`` if None) down, from 0- up, ``steps`` =
+    (largest, smallest) steps in float32, then one in float64; then a certificate by
+    Sylvester's inertia (Haynsworth: inertia(G - x) = inertia(diag(d) - x) + inertia(S(x)))
+    that no eigenvalue lies beyond the value found and one lies within ``rtol`` of it. Rows
+    that fail it (near-double extremes, overflow) have ``certified`` False; the caller
+    computes those another way.
+    """
+    with np.errstate(all='ignore'):
+        f64 = _Arrowhead.from_border(h1, h3, d, b1, b3)
+        d_max = np.maximum(np.maximum(d[0], d[1]), np.maximum(d[2], d[3]))
+        d_min = np.minimum(np.minimum(d[0], d[1]), np.minimum(d[2], d[3]))
+        if upper is None:
+            border = sum(p for p in f64.p11 if p is not None) + sum(f64.p33)
+            upper = np.maximum(np.maximum(h1, h3), d_max) + np.sqrt(border)
+        f32 = f64.astype(np.float32)
+        top = f32.laguerre((upper * (1.0 + 1e-6)).astype(np.float32), steps[0])
+        bottom = f32.laguerre((-1e-9 * (h1 + h3)).astype(np.float32), steps[1])
+        lmax, lmin = f64.laguerre(top.astype(float), 1), f64.laguerre(bottom.astype(float), 1)
+        slack = rtol * lmax
+        tr, det = f64.schur(lmax + slack)
+        ok = (lmax + slack > d_max) & (det > 0.0) & (tr < 0.0)
+        tr, det = f64.schur(lmax - slack)
+        ok &= (lmax - slack <= d_max) | (det < 0.0) | (tr > 0.0)
+        # lambda_min is known to ~eps lambda_max at best (so is LAPACK's).
+        slack = rtol * np.abs(lmin) + 8.0 * _EPS * lmax
+        tr, det = f64.schur(lmin - slack)
+        ok &= (lmin - slack < d_min) & (det > 0.0) & (tr > 0.0)
+        tr, det = f64.schur(lmin + slack)
+        ok &= (lmin + slack >= d_min) | (det < 0.0) | (tr < 0.0)
+    return lmin, lmax, ok
+
+
+def det3_entries(e):
+    """Determinant of a 3x3 matrix given as 9 row-major entries (floats or arrays)."""
+    return (e[0] * (e[4] * e[8] - e[5] * e[7]) - e[1] * (e[3] * e[8] - e[5] * e[6])
+            + e[2] * (e[3] * e[7] - e[4] * e[6]))
+
+
 def inverse_condition(sv) -> np.ndarray:
     """``sigma_min / sigma_max`` from descending singular values (0 for an all-zero matrix)."""
     sv = np.asarray(sv, dtype=float)
@@ -152,8 +327,9 @@ def scale_linear_rows(jacobian, characteristic_length_m: float) -> np.ndarray:
     return jac
 
 
-def _block_inverse_condition(entries, first_row, xp):
-    """I2 of three rows of a 6x6 Jacobian given as 36 row-major entries (floats or arrays)."""
+def _block_eigenvalues(entries, first_row, xp):
+    """(largest, smallest) eigenvalue of B B^T for three rows B of a 6x6 Jacobian given as
+    36 row-major entries (floats or arrays)."""
     rows = [entries[6 * r:6 * r + 6] for r in range(first_row, first_row + 3)]
 
     def dot(u, v):
@@ -163,28 +339,49 @@ def _block_inverse_condition(entries, first_row, xp):
     big, _, small = sym3_eigenvalues(dot(rows[0], rows[0]), dot(rows[1], rows[1]),
                                      dot(rows[2], rows[2]), dot(rows[0], rows[1]),
                                      dot(rows[0], rows[2]), dot(rows[1], rows[2]), xp)
+    return big, small
+
+
+def _block_inverse_condition(big, small, xp):
     # A singular block's smallest eigenvalue may come out at -eps: clamp it to zero.
     return xp.sqrt(xp.ratio(small * (small > 0.0), big, 0.0))
 
 
 def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
-                         chunk: int = 8192) -> DexterityIndices:
+                         chunk: int = 8192, rcm_structure: bool = False) -> DexterityIndices:
     """Indices from a Jacobian given both as 36 entries and as an array (6, 6) or (N, 6, 6).
 
     The entries (floats for one matrix, (N,) arrays for a batch) feed the closed forms; the
-    array feeds LAPACK for the full 6x6 singular values (in cache-sized chunks).
+    array feeds LAPACK for the full 6x6 singular values (in cache-sized chunks). A batch of
+    RCM Jacobians (``rcm_structure``) takes the arrowhead solver instead, LAPACK only for
+    the rows it cannot certify; ``jacobian`` may then be None.
     """
     if characteristic_length_m != 1.0:
-        jacobian = scale_linear_rows(jacobian, characteristic_length_m)
+        if jacobian is not None:
+            jacobian = scale_linear_rows(jacobian, characteristic_length_m)
         entries = tuple(e / characteristic_length_m for e in entries[:18]) + tuple(entries[18:])
-    if jacobian.ndim == 2:
-        xp = FLOAT_MATH
+    xp = FLOAT_MATH if isinstance(entries[0], float) else ARRAY_MATH
+    trans, rot = _block_eigenvalues(entries, 0, xp), _block_eigenvalues(entries, 3, xp)
+    if xp is FLOAT_MATH:
         # gram_singular_values without its array wrappers (they cost ~2 us at 1 kHz).
         eig = [max(e, 0.0) for e in _eigvalsh_one(jacobian @ jacobian.T).tolist()]
         smax, smin = math.sqrt(eig[-1]), math.sqrt(eig[0])
         yoshikawa = math.sqrt(math.prod(eig))
+    elif rcm_structure:
+        # Weyl: lambda_max(J^T J) <= lambda_max(J_v J_v^T) + lambda_max(J_w J_w^T), ~2 % above.
+        lmin, lmax, ok = arrowhead_extreme_eigenvalues(*rcm_gram_arrowhead(entries),
+                                                       upper=trans[0] + rot[0])
+        bad = np.flatnonzero(~ok)
+        if bad.size:
+            sub = np.stack([np.broadcast_to(e, ok.shape)[bad] for e in entries], -1)
+            eig = gram_singular_values(sub.reshape(-1, 6, 6)) ** 2
+            lmax[bad], lmin[bad] = eig[:, 0], eig[:, -1]
+        smax, smin = np.sqrt(np.maximum(lmax, 0.0)), np.sqrt(np.maximum(lmin, 0.0))
+        # Block lower-triangular J: det J = det(J_v[:, :3]) det(J_w[:, 3:]).
+        j_v = [entries[i] for i in (0, 1, 2, 6, 7, 8, 12, 13, 14)]
+        j_w = [entries[i] for i in (21, 22, 23, 27, 28, 29, 33, 34, 35)]
+        yoshikawa = np.abs(det3_entries(j_v) * det3_entries(j_w))
     else:
-        xp = ARRAY_MATH
         sv = np.empty((jacobian.shape[0], 6))
         for i in range(0, jacobian.shape[0], chunk):
             sv[i:i + chunk] = gram_singular_values(jacobian[i:i + chunk])
@@ -196,8 +393,8 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
         condition_number=xp.ratio(smax, smin, np.inf),
         manipulability=xp.ratio(smin, smax, 0.0),
         yoshikawa=yoshikawa,
-        translational_inverse_condition=_block_inverse_condition(entries, 0, xp),
-        rotational_inverse_condition=_block_inverse_condition(entries, 3, xp),
+        translational_inverse_condition=_block_inverse_condition(*trans, xp),
+        rotational_inverse_condition=_block_inverse_condition(*rot, xp),
         characteristic_length_m=float(characteristic_length_m),
     )
 

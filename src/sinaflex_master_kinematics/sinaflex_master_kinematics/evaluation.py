@@ -36,7 +36,8 @@ class HandleState:
     interference_free: np.ndarray   # (...,) bool
 
 
-def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=True):
+def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=True,
+                    keep_jacobians=True):
     c, s = joint_trig(q)
     r, p_rcm, p_ee, j_rcm = chain_entries(model, c, s)
     j_ee = None
@@ -50,10 +51,12 @@ def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=
         j_ee_a = flat[51:].reshape(6, 6) if j_ee is not None else None
     else:
         R, p_rcm_a, p_ee_a = assemble(r, (3, 3)), assemble(p_rcm, (3,)), assemble(p_ee, (3,))
-        j_rcm_a = assemble(j_rcm, (6, 6))
+        # The batched RCM indices need no (N, 6, 6) array (see indices_from_entries).
+        j_rcm_a = assemble(j_rcm, (6, 6)) if keep_jacobians else None
         j_ee_a = assemble(j_ee, (6, 6)) if j_ee is not None else None
     if index_point == 'rcm':
-        idx = indices_from_entries(j_rcm, j_rcm_a, characteristic_length_m)
+        idx = indices_from_entries(j_rcm, j_rcm_a, characteristic_length_m,
+                                   rcm_structure=q.ndim > 1)
     else:
         idx = indices_from_entries(j_ee, j_ee_a, characteristic_length_m)
     return R, p_rcm_a, p_ee_a, j_rcm_a, j_ee_a, idx
@@ -91,7 +94,7 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     for i in range(0, n, chunk):
         sl = slice(i, min(i + chunk, n))
         out = _evaluate_block(model, q[sl], index_point, characteristic_length_m,
-                              ee_jacobian and keep_jacobians)
+                              ee_jacobian and keep_jacobians, keep_jacobians)
         R[sl], p_rcm[sl], p_ee[sl] = out[0], out[1], out[2]
         if keep_jacobians:
             j_rcm[sl] = out[3]
