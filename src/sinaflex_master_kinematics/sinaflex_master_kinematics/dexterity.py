@@ -327,19 +327,31 @@ def scale_linear_rows(jacobian, characteristic_length_m: float) -> np.ndarray:
     return jac
 
 
-def _block_eigenvalues(entries, first_row, xp):
+def _block_eigenvalues(entries, first_row, xp, columns=range(6)):
     """(largest, smallest) eigenvalue of B B^T for three rows B of a 6x6 Jacobian given as
-    36 row-major entries (floats or arrays)."""
-    rows = [entries[6 * r:6 * r + 6] for r in range(first_row, first_row + 3)]
-
-    def dot(u, v):
-        # Written out: a generator costs ~2 us per call on the 1 kHz path.
-        return (u[0] * v[0] + u[1] * v[1] + u[2] * v[2] + u[3] * v[3] + u[4] * v[4]
-                + u[5] * v[5])
+    36 row-major entries (floats or arrays); ``columns``: those that may be non-zero."""
+    rows = [[entries[6 * r + c] for c in columns] for r in range(first_row, first_row + 3)]
+    # Written out: a generator costs ~2 us per call on the 1 kHz path.
+    if len(rows[0]) == 6:
+        def dot(u, v):
+            return (u[0] * v[0] + u[1] * v[1] + u[2] * v[2] + u[3] * v[3] + u[4] * v[4]
+                    + u[5] * v[5])
+    elif len(rows[0]) == 5:
+        def dot(u, v):
+            return u[0] * v[0] + u[1] * v[1] + u[2] * v[2] + u[3] * v[3] + u[4] * v[4]
+    elif len(rows[0]) == 3:
+        def dot(u, v):
+            return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    else:
+        raise ValueError(f'columns: 3, 5 or 6 of them, got {tuple(columns)}')
     big, _, small = sym3_eigenvalues(dot(rows[0], rows[0]), dot(rows[1], rows[1]),
                                      dot(rows[2], rows[2]), dot(rows[0], rows[1]),
                                      dot(rows[0], rows[2]), dot(rows[1], rows[2]), xp)
     return big, small
+
+
+# Columns that can be non-zero in the rows [v] and [w] of an RCM Jacobian (jacobian.py).
+RCM_LINEAR_COLUMNS, RCM_ANGULAR_COLUMNS = (0, 1, 2), (0, 2, 3, 4, 5)
 
 
 def _block_inverse_condition(big, small, xp):
@@ -352,17 +364,24 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
     """Indices from a Jacobian given both as 36 entries and as an array (6, 6) or (N, 6, 6).
 
     The entries (floats for one matrix, (N,) arrays for a batch) feed the closed forms; the
-    array feeds LAPACK for the full 6x6 singular values (in cache-sized chunks). A batch of
-    RCM Jacobians (``rcm_structure``) takes the arrowhead solver instead, LAPACK only for
-    the rows it cannot certify; ``jacobian`` may then be None.
+    array feeds LAPACK for the full 6x6 singular values (in cache-sized chunks).
+    ``rcm_structure``: the Jacobian is at the RCM (jacobian.py), so its known zeros are
+    skipped, Yoshikawa's index is a product of two 3x3 determinants, and a batch takes the
+    arrowhead solver for the 6x6 extremes (LAPACK only for the rows it cannot certify;
+    ``jacobian`` may then be None).
     """
     if characteristic_length_m != 1.0:
         if jacobian is not None:
             jacobian = scale_linear_rows(jacobian, characteristic_length_m)
         entries = tuple(e / characteristic_length_m for e in entries[:18]) + tuple(entries[18:])
     xp = FLOAT_MATH if isinstance(entries[0], float) else ARRAY_MATH
-    trans, rot = _block_eigenvalues(entries, 0, xp), _block_eigenvalues(entries, 3, xp)
+    if rcm_structure:
+        trans = _block_eigenvalues(entries, 0, xp, RCM_LINEAR_COLUMNS)
+        rot = _block_eigenvalues(entries, 3, xp, RCM_ANGULAR_COLUMNS)
+    else:
+        trans, rot = _block_eigenvalues(entries, 0, xp), _block_eigenvalues(entries, 3, xp)
     if xp is FLOAT_MATH:
+        # One matrix: LAPACK (one call) beats the arrowhead solver's Python float steps.
         # gram_singular_values without its array wrappers (they cost ~2 us at 1 kHz).
         eig = [max(e, 0.0) for e in _eigvalsh_one(jacobian @ jacobian.T).tolist()]
         smax, smin = math.sqrt(eig[-1]), math.sqrt(eig[0])
@@ -377,16 +396,18 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
             eig = gram_singular_values(sub.reshape(-1, 6, 6)) ** 2
             lmax[bad], lmin[bad] = eig[:, 0], eig[:, -1]
         smax, smin = np.sqrt(np.maximum(lmax, 0.0)), np.sqrt(np.maximum(lmin, 0.0))
-        # Block lower-triangular J: det J = det(J_v[:, :3]) det(J_w[:, 3:]).
-        j_v = [entries[i] for i in (0, 1, 2, 6, 7, 8, 12, 13, 14)]
-        j_w = [entries[i] for i in (21, 22, 23, 27, 28, 29, 33, 34, 35)]
-        yoshikawa = np.abs(det3_entries(j_v) * det3_entries(j_w))
     else:
         sv = np.empty((jacobian.shape[0], 6))
         for i in range(0, jacobian.shape[0], chunk):
             sv[i:i + chunk] = gram_singular_values(jacobian[i:i + chunk])
         smax, smin = sv[:, 0], sv[:, -1]
         yoshikawa = np.prod(sv, axis=-1)
+    if rcm_structure:
+        # Block lower-triangular J: det J = det(J_v[:, :3]) det(J_w[:, 3:]), exact to eps
+        # where the product of the eigenvalues of J J^T loses the small ones.
+        j_v = [entries[i] for i in (0, 1, 2, 6, 7, 8, 12, 13, 14)]
+        j_w = [entries[i] for i in (21, 22, 23, 27, 28, 29, 33, 34, 35)]
+        yoshikawa = abs(det3_entries(j_v) * det3_entries(j_w))
     return DexterityIndices(
         sigma_min=smin,
         sigma_max=smax,

@@ -56,7 +56,7 @@ def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=
         j_ee_a = assemble(j_ee, (6, 6)) if j_ee is not None else None
     if index_point == 'rcm':
         idx = indices_from_entries(j_rcm, j_rcm_a, characteristic_length_m,
-                                   rcm_structure=q.ndim > 1)
+                                   rcm_structure=True)
     else:
         idx = indices_from_entries(j_ee, j_ee_a, characteristic_length_m)
     return R, p_rcm_a, p_ee_a, j_rcm_a, j_ee_a, idx
