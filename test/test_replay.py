@@ -13,7 +13,7 @@ from bag_factory import T0_NS, write_session
 from sinaflex_master_analysis.bag_io import (McapScan, Rosbag2McapWriter, decode_joint_state,
                                              decode_joint_states_bulk, top_level_fields)
 from sinaflex_master_analysis.cli import EXIT_DAMAGED, EXIT_INPUT, main
-from sinaflex_master_analysis.replay import pair_handle, read_bag
+from sinaflex_master_analysis.replay import gc_paused, pair_handle, read_bag, run_per_handle
 from sinaflex_master_kinematics.evaluation import evaluate
 from sinaflex_master_kinematics.geometry import load_geometry
 from sinaflex_master_kinematics.kinematics import HandleModel
@@ -137,6 +137,40 @@ def test_replay_outputs_and_recomputed_values(session, geometry, tmp_path):
     rows = (out / 'samples.csv').read_text().splitlines()
     assert len(rows) == 1 + s['handles']['left']['paired_samples'] + \
         s['handles']['right']['paired_samples']
+    # The CSV (written by one process per handle) holds the NPZ's numbers to 9 digits.
+    header = rows[0].split(',')
+    for h in ('left', 'right'):
+        table = np.array([r.split(',')[1:] for r in rows[1:] if r.startswith(h + ',')],
+                         dtype=float)
+        col = {c: table[:, k] for k, c in enumerate(header[1:])}
+        assert np.allclose(col['t_s'], npz[f'{h}_t_ns'] / 1e9, rtol=0, atol=1e-6)
+        assert np.allclose(col['theta2'], npz[f'{h}_q'][:, 1], rtol=1e-8, atol=1e-12)
+        assert np.allclose(col['ee_z_m'], npz[f'{h}_p_ee_m'][:, 2], rtol=1e-8, atol=1e-12)
+        assert np.allclose(col['manipulability'], npz[f'{h}_manipulability'], rtol=1e-8)
+        assert np.array_equal(col['within_limits'], npz[f'{h}_within_limits'])
+
+
+def _square(k):
+    if k == 2:
+        raise ValueError('job 2 failed')
+    return k * k, os.getpid()
+
+
+def test_per_handle_jobs_run_in_parallel_and_report_failures():
+    results = run_per_handle(_square, 2, workers=2)
+    assert [r[0] for r in results] == [0, 1]
+    assert all(r[1] != os.getpid() for r in results)      # in worker processes
+    assert run_per_handle(_square, 2, workers=1)[1] == (1, os.getpid())
+    with pytest.raises(ValueError, match='job 2 failed'):
+        run_per_handle(_square, 3, workers=2)
+
+
+def test_gc_paused_restores_the_collector():
+    import gc
+    assert gc.isenabled()
+    with gc_paused():
+        assert not gc.isenabled()
+    assert gc.isenabled()
 
 
 def test_pairing_equals_the_nodes_pairer_on_the_same_sequence(session, geometry):

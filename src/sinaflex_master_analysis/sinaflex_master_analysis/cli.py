@@ -141,10 +141,10 @@ def _topic_overrides(items, flag):
 def cmd_replay(args, out):
     """The ``replay`` subcommand."""
     from .bag_io import BagError
-    from .replay import (ReplayError, compare_recorded, compute_handle, pair_handle,
-                         read_bag)
-    from .replay_report import (SamplesCsv, coverage, stats, time_below, write_report,
-                                write_samples_npz)
+    from .replay import (ReplayError, compare_recorded, compute_handle, gc_paused,
+                         pair_handle, read_bag, run_per_handle)
+    from .replay_report import (SamplesCsv, coverage, stats, time_below, write_csv_part,
+                                write_report, write_samples_npz)
     t_start = time.perf_counter()
     try:
         geometry = load_geometry(args.geometry)
@@ -164,7 +164,7 @@ def cmd_replay(args, out):
     out_dir = _out_dir(args.out)
     size = _bag_size(args.bag)
     try:
-        with _progress(size, 'read') as bar:
+        with _progress(size, 'read') as bar, gc_paused():
             bar.unit = 'B'
             collector, counts, topics, damage, files, meta = read_bag(
                 args.bag, wanted, list(kin_topics.values()), progress=bar.update)
@@ -187,20 +187,26 @@ def cmd_replay(args, out):
         start_ns = t0 + int(args.start * 1e9)
     if args.end is not None:
         end_ns = t0 + int(args.end * 1e9)
-    results, models, summary_handles = {}, {}, {}
+    summary_handles = {}
+    models = {h: HandleModel.from_geometry(geometry, h) for h in handles}
     csv = SamplesCsv(out_dir)
-    for h in handles:
-        model = HandleModel.from_geometry(geometry, h)
-        models[h] = model
-        paired, rejected, noted = pair_handle(model, collector.data[motor[h]],
+
+    def replay_one(k):
+        # Runs in a worker process per handle (see run_per_handle).
+        h = handles[k]
+        paired, rejected, noted = pair_handle(models[h], collector.data[motor[h]],
                                               collector.data[encoder[h]], args.pairing_policy,
                                               int(args.max_skew * 1e9), start_ns, end_ns)
-        hr = compute_handle(model, paired, rejected, noted)
-        csv.start(h, hr)
+        hr = compute_handle(models[h], paired, rejected, noted)
+        if len(hr.t_ns):
+            write_csv_part(csv.part_path(k), h, hr)
+        return hr
+    with gc_paused():
+        results = dict(zip(handles, run_per_handle(replay_one, len(handles))))
+    for h, hr in results.items():
         if collector.kinematics.get(kin_topics[h]):
-            hr.recorded_comparison = compare_recorded(model, hr, collector.kinematics[
+            hr.recorded_comparison = compare_recorded(models[h], hr, collector.kinematics[
                 kin_topics[h]])
-        results[h] = hr
     cloud = None
     for h, hr in results.items():
         cov, reachable = coverage(models[h], hr.p_ee_m)
@@ -246,7 +252,8 @@ def cmd_replay(args, out):
         summary['output_mcap'] = os.path.abspath(args.write_mcap)
     summary['elapsed_s'] = time.perf_counter() - t_start
     write_report(out_dir, summary, results, args.warning_index, args.warning_threshold,
-                 figures=not args.no_figures, before_summary=csv.finish, t_start=t_start)
+                 figures=not args.no_figures, before_summary=lambda: csv.finish(len(handles)),
+                 t_start=t_start)
     total = sum(counts.values())
     out.write(f"read {total:,} messages in {summary['elapsed_s']:.2f} s "
               f"({total / max(summary['elapsed_s'], 1e-9):,.0f} messages/s)\n")

@@ -5,7 +5,11 @@ indices of every paired sample in batches.
 
 from array import array
 from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+import gc
+from itertools import chain
+import multiprocessing
 import os
 from typing import Dict, List, Optional
 
@@ -248,6 +252,42 @@ def _validated(geometry, stream, td: TopicData):
     return lt, st, joints, reasons, notes
 
 
+@contextmanager
+def gc_paused():
+    """Pause the cyclic garbage collector: a replay makes millions of small acyclic objects
+    (decoded names, samples), and collections that rescan them all halve its speed."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
+_JOB = None
+
+
+def _run_job(k):
+    return _JOB(k)
+
+
+def run_per_handle(job, n, workers=None):
+    """``[job(0), ..., job(n - 1)]``, in forked processes when n > 1 and there are cores to
+    spare (the handles are independent: each one's pairing, kinematics and CSV part run side
+    by side); results come back pickled, exceptions re-raised here."""
+    global _JOB
+    workers = min(n, os.cpu_count() or 1) if workers is None else min(workers, n)
+    if workers <= 1 or 'fork' not in multiprocessing.get_all_start_methods():
+        return [job(k) for k in range(n)]
+    _JOB = job
+    try:
+        with multiprocessing.get_context('fork').Pool(workers) as pool:
+            return pool.map(_run_job, range(n), chunksize=1)
+    finally:
+        _JOB = None
+
+
 def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy, max_skew_ns,
                 start_ns=None, end_ns=None):
     """Feed one handle's samples, in log-time order, through the node's validation rules and
@@ -269,25 +309,37 @@ def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy
         keep &= lt <= end_ns
     order = np.argsort(lt, kind='stable')
     order = order[keep[order]]
+    # Validation rejections and notes are counted in bulk; the pairer sees every valid
+    # sample, in log-time order, exactly as the node's callbacks would.
+    seq_stream, seq_row = which[order], idx[order]
+    tables = []
+    for s, (name, (_, stamps, joints, reasons, notes)) in enumerate(streams):
+        rows = seq_row[seq_stream == s].tolist()
+        rejected.update(reasons[i].reason for i in rows if reasons[i] is not None)
+        noted.update(n for i in rows if reasons[i] is None for n in notes[i])
+        tables.append((name, stamps.tolist(), list(map(tuple, joints.tolist())), notes,
+                       np.array([r is None for r in reasons], dtype=bool)))
+    valid = np.zeros(seq_row.size, dtype=bool)
+    for s, table in enumerate(tables):
+        here = seq_stream == s
+        valid[here] = table[4][seq_row[here]]
+    seq_stream, seq_row = seq_stream[valid].tolist(), seq_row[valid].tolist()
     pairer = HandlePairer(policy if policy != 'timer' else 'on_any', max_skew_ns)
     offer = pairer.offer
-    # Compact columns instead of a million PairedSample objects (~300 B each).
+    # Compact columns instead of a million PairedSample objects (~300 B each), filled in
+    # blocks so that the loop itself only offers and collects.
     paired = PairedColumns()
-    tables = [(name, v[1].tolist(), v[2].tolist(), v[3], v[4]) for name, v in streams]
-    for s, i in zip(which[order].tolist(), idx[order].tolist()):
-        name, stamps, joints, reasons, notes = tables[s]
-        if reasons[i] is not None:
-            rejected[reasons[i].reason] += 1
-            continue
-        for note in notes[i]:
-            noted[note] += 1
-        result = offer(StreamSample(name, stamps[i], tuple(joints[i]), notes[i]))
-        if result is None:
-            continue
-        if isinstance(result, Rejection):
-            rejected[result.reason] += 1
-        else:
-            paired.add(result)
+    block = 65536
+    for k in range(0, len(seq_row), block):
+        results = []
+        keep = results.append
+        for s, i in zip(seq_stream[k:k + block], seq_row[k:k + block]):
+            name, stamps, joints, notes, _ = tables[s]
+            result = offer(StreamSample(name, stamps[i], joints[i], notes[i]))
+            if result is not None:
+                keep(result)
+        rejected.update(r.reason for r in results if type(r) is Rejection)
+        paired.extend([r for r in results if type(r) is PairedSample])
     if pairer.resets:
         noted['stamp_reset'] += pairer.resets
     return paired, rejected, noted
@@ -304,10 +356,14 @@ class PairedColumns:
 
     def add(self, p: PairedSample):
         """Append one PairedSample."""
-        self.stamp.append(p.stamp_ns)
-        self.q.extend(p.q)
-        self.gripper.append(p.gripper_rad)
-        self.skew.append(p.skew_ns)
+        self.extend((p,))
+
+    def extend(self, samples):
+        """Append PairedSamples (a sequence)."""
+        self.stamp.extend([p.stamp_ns for p in samples])
+        self.q.extend(chain.from_iterable([p.q for p in samples]))
+        self.gripper.extend([p.gripper_rad for p in samples])
+        self.skew.extend([p.skew_ns for p in samples])
 
     def __len__(self):
         return len(self.stamp)

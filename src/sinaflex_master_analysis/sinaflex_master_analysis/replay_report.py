@@ -61,42 +61,45 @@ def sample_table(hr):
                             hr.within_limits.astype(float)])
 
 
+CSV_ROW_FORMAT = '%.6f' + ',%.9g' * 14 + ',%d'    # t_s to 1 us; full precision: samples.npz
+
+
 class SamplesCsv:
-    """samples.csv written by forked processes, one per handle as soon as that handle is
-    computed (so it overlaps the next handle's work and the figures): formatting 17 digits a
-    value is the slowest part of a long replay. ``finish()`` waits and assembles the file."""
+    """samples.csv from one part per handle, each written by :func:`write_csv_part` where
+    that handle is computed (the parts of several handles are formatted in parallel);
+    ``finish()`` assembles them under one header."""
 
     def __init__(self, out_dir):
-        import multiprocessing
         self.path = os.path.join(out_dir, 'samples.csv')
-        self._ctx = multiprocessing.get_context('fork')
-        self._procs = []
 
-    def start(self, handle, hr):
-        """Fork the writer of one handle's rows."""
-        if len(hr.t_ns) == 0:
-            return
-        k = len(self._procs)
-        proc = self._ctx.Process(target=_write_csv_part, daemon=True,
-                                 args=(f'{self.path}.part{k}', handle, sample_table(hr)))
-        proc.start()
-        self._procs.append(proc)
+    def part_path(self, k):
+        """Where the k-th handle's rows go."""
+        return f'{self.path}.part{k}'
 
-    def finish(self):
-        """Wait for the writers, then concatenate their parts under the header."""
+    def finish(self, parts):
+        """Concatenate parts 0..parts-1 (those written) under the header; remove them."""
         import shutil
-        for proc in self._procs:
-            proc.join()
-        if any(p.exitcode != 0 for p in self._procs):
-            raise OSError(f'writing {self.path} failed')
         with open(self.path + '.tmp', 'w', encoding='utf-8') as out:
             out.write('handle,' + ','.join(SAMPLE_COLUMNS) + '\n')
             out.flush()
-            for k in range(len(self._procs)):
-                with open(f'{self.path}.part{k}', 'r', encoding='utf-8') as part:
+            for k in range(parts):
+                if not os.path.exists(self.part_path(k)):
+                    continue
+                with open(self.part_path(k), 'r', encoding='utf-8') as part:
                     shutil.copyfileobj(part, out, 1 << 20)
-                os.remove(f'{self.path}.part{k}')
+                os.remove(self.part_path(k))
         os.replace(self.path + '.tmp', self.path)
+
+
+def write_csv_part(path, handle, hr, block=4096):
+    """One handle's rows of samples.csv. Formatting floats is the slowest part of a long
+    replay (~0.2 us a value at 9 digits, 0.4 at 17): one ``%`` per block of rows."""
+    table_ = sample_table(hr)
+    row = handle + ',' + CSV_ROW_FORMAT + '\n'
+    with open(path, 'w', encoding='utf-8') as f:
+        for i in range(0, len(table_), block):
+            rows = table_[i:i + block]
+            f.write((row * len(rows)) % tuple(rows.ravel().tolist()))
 
 
 def write_samples_npz(out_dir, handles):
@@ -108,12 +111,6 @@ def write_samples_npz(out_dir, handles):
                        f'{h}_within_limits': hr.within_limits})
         arrays.update({f'{h}_{k}': v for k, v in hr.indices.items()})
     write_npz(os.path.join(out_dir, 'samples.npz'), compressed=False, **arrays)
-
-
-def _write_csv_part(path, handle, table_):
-    # Full precision (17 significant digits): the CSV is machine-readable too.
-    with open(path, 'w', encoding='utf-8') as f:
-        np.savetxt(f, table_, fmt=handle + ',' + ','.join(['%.17g'] * 15) + ',%d')
 
 
 def write_report(out_dir, summary, handles, warning_index, threshold, figures=True,
