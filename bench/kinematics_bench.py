@@ -47,11 +47,12 @@ def main():
     model = HandleModel.from_geometry(load_geometry(), 'right')
     rng = np.random.default_rng(1)
     lo, hi = model.geometry.limits_array()
-    q = rng.uniform(lo, hi, size=(args.n, 6))
+    q_all = rng.uniform(lo, hi, size=(max(args.n, args.calls), 6))
+    q = q_all[:args.n]
     print(f'machine: {machine()}')
 
     # Scalar path: one configuration at a time, as in the node's 1 kHz callback.
-    qs = q[:args.calls]
+    qs = q_all[:args.calls]
     for i in range(200):
         evaluate(model, qs[i])
     t = np.empty(args.calls)

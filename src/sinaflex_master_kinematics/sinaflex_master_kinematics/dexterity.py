@@ -13,7 +13,9 @@ All functions accept one matrix (..., r, c) or a batch with any leading shape.
 """
 
 from dataclasses import dataclass
+from functools import lru_cache
 import math
+from operator import itemgetter
 
 import numpy as np
 
@@ -327,26 +329,33 @@ def scale_linear_rows(jacobian, characteristic_length_m: float) -> np.ndarray:
     return jac
 
 
-def _block_eigenvalues(entries, first_row, xp, columns=range(6)):
+def _dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _dot5(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4]
+
+
+def _dot6(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+
+
+_DOTS = {3: _dot3, 5: _dot5, 6: _dot6}
+
+
+@lru_cache(maxsize=None)
+def _row_getters(first_row, columns):
+    return tuple(itemgetter(*[6 * (first_row + r) + c for c in columns]) for r in range(3))
+
+
+def _block_eigenvalues(entries, first_row, xp, columns=(0, 1, 2, 3, 4, 5)):
     """(largest, smallest) eigenvalue of B B^T for three rows B of a 6x6 Jacobian given as
     36 row-major entries (floats or arrays); ``columns``: those that may be non-zero."""
-    rows = [[entries[6 * r + c] for c in columns] for r in range(first_row, first_row + 3)]
-    # Written out: a generator costs ~2 us per call on the 1 kHz path.
-    if len(rows[0]) == 6:
-        def dot(u, v):
-            return (u[0] * v[0] + u[1] * v[1] + u[2] * v[2] + u[3] * v[3] + u[4] * v[4]
-                    + u[5] * v[5])
-    elif len(rows[0]) == 5:
-        def dot(u, v):
-            return u[0] * v[0] + u[1] * v[1] + u[2] * v[2] + u[3] * v[3] + u[4] * v[4]
-    elif len(rows[0]) == 3:
-        def dot(u, v):
-            return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-    else:
-        raise ValueError(f'columns: 3, 5 or 6 of them, got {tuple(columns)}')
-    big, _, small = sym3_eigenvalues(dot(rows[0], rows[0]), dot(rows[1], rows[1]),
-                                     dot(rows[2], rows[2]), dot(rows[0], rows[1]),
-                                     dot(rows[0], rows[2]), dot(rows[1], rows[2]), xp)
+    u, v, w = [get(entries) for get in _row_getters(first_row, tuple(columns))]
+    dot = _DOTS[len(u)]
+    big, _, small = sym3_eigenvalues(dot(u, u), dot(v, v), dot(w, w), dot(u, v), dot(u, w),
+                                     dot(v, w), xp)
     return big, small
 
 
@@ -383,9 +392,10 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
     if xp is FLOAT_MATH:
         # One matrix: LAPACK (one call) beats the arrowhead solver's Python float steps.
         # gram_singular_values without its array wrappers (they cost ~2 us at 1 kHz).
-        eig = [max(e, 0.0) for e in _eigvalsh_one(jacobian @ jacobian.T).tolist()]
-        smax, smin = math.sqrt(eig[-1]), math.sqrt(eig[0])
-        yoshikawa = math.sqrt(math.prod(eig))
+        eig = _eigvalsh_one(jacobian @ jacobian.T).tolist()
+        smax, smin = math.sqrt(max(eig[-1], 0.0)), math.sqrt(max(eig[0], 0.0))
+        if not rcm_structure:
+            yoshikawa = math.sqrt(math.prod(max(e, 0.0) for e in eig))
     elif rcm_structure:
         # Weyl: lambda_max(J^T J) <= lambda_max(J_v J_v^T) + lambda_max(J_w J_w^T), ~2 % above.
         lmin, lmax, ok = arrowhead_extreme_eigenvalues(*rcm_gram_arrowhead(entries),

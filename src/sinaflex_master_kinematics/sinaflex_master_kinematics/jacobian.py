@@ -43,18 +43,16 @@ def rcm_jacobian_entries(model: HandleModel, c, s, b=None, g=None):
     a_pitch = (cy * b[0] + sy * b[1], cy * b[3] + sy * b[4], cy * b[6] + sy * b[7])
     a_roll = (b[0] * g[2] + b[1] * g[5] + b[2] * g[8], b[3] * g[2] + b[4] * g[5] + b[5] * g[8],
               b[6] * g[2] + b[7] * g[5] + b[8] * g[8])
-    lin = (d1, d2, d3)
     ang = (a1, a2, a3, a_yaw, a_pitch, a_roll)
     if model.mirrored:
         # p -> S p, omega -> -S omega for S = diag(-1, 1, 1) (a reflection flips axial vectors).
-        lin = tuple((-v[0], v[1], v[2]) for v in lin)
-        ang = tuple((v[0], -v[1], -v[2]) for v in ang)
-    rows = []
-    for i in range(3):
-        rows.extend((lin[0][i], lin[1][i], lin[2][i], zero, zero, zero))
-    for i in range(3):
-        rows.extend(a[i] for a in ang)
-    return tuple(rows)
+        d1, d2, d3 = [(-v[0], v[1], v[2]) for v in (d1, d2, d3)]
+        ang = [(v[0], -v[1], -v[2]) for v in ang]
+    # Written out (a loop of extends costs ~1 us of the 1 kHz path).
+    return (d1[0], d2[0], d3[0], zero, zero, zero,
+            d1[1], d2[1], d3[1], zero, zero, zero,
+            d1[2], d2[2], d3[2], zero, zero, zero,
+            *[a[0] for a in ang], *[a[1] for a in ang], *[a[2] for a in ang])
 
 
 def jacobian_rcm_world(model: HandleModel, q) -> np.ndarray:
@@ -75,11 +73,12 @@ def chain_entries(model: HandleModel, c, s):
 def shift_entries(jac, r):
     """Entries of the Jacobian of point ``p + r`` from those of ``p``: ``v' = v + w x r``."""
     rx, ry, rz = r
-    w = (jac[18:24], jac[24:30], jac[30:36])
-    lin = (tuple(v + wy * rz - wz * ry for v, wy, wz in zip(jac[0:6], w[1], w[2]))
-           + tuple(v + wz * rx - wx * rz for v, wz, wx in zip(jac[6:12], w[2], w[0]))
-           + tuple(v + wx * ry - wy * rx for v, wx, wy in zip(jac[12:18], w[0], w[1])))
-    return lin + tuple(jac[18:36])
+    wx, wy, wz = jac[18:24], jac[24:30], jac[30:36]
+    # List comprehensions: about twice as fast as tuple(generator) on the 1 kHz path.
+    return (*[v + b * rz - c * ry for v, b, c in zip(jac[0:6], wy, wz)],
+            *[v + c * rx - a * rz for v, c, a in zip(jac[6:12], wz, wx)],
+            *[v + a * ry - b * rx for v, a, b in zip(jac[12:18], wx, wy)],
+            *jac[18:36])
 
 
 def entries_of(matrix):
