@@ -173,6 +173,28 @@ def test_gc_paused_restores_the_collector():
     assert gc.isenabled()
 
 
+def test_chunk_batches_decode_like_one_message_at_a_time(session, geometry):
+    # read_bag gathers each chunk's payloads into (k, L) arrays (McapScan.on_batch); the
+    # one-message-at-a-time path (on_message, as for .db3 bags) must give the same samples.
+    from sinaflex_master_analysis import replay
+    path, _ = session
+    topics = ['left/motor/joint_states', 'left/encoder/joint_states']
+    batched, *_ = read_bag(path, topics, [])
+    single = replay._Collector(topics, [])
+    scan = McapScan(path, single.on_message)
+    single.scan, scan.wanted = scan, single.wanted_channel
+    scan.run()
+    for t in topics:
+        single.flush(t)
+    for t, stream in zip(topics, ('motor', 'encoder')):
+        a = replay._validated(geometry, stream, batched.data[t])
+        b = replay._validated(geometry, stream, single.data[t])
+        assert len(a[0]) > 300 and np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+        assert np.array_equal(a[2], b[2], equal_nan=True)
+        assert [r and r.reason for r in a[3]] == [r and r.reason for r in b[3]]
+        assert batched.data[t].malformed == single.data[t].malformed
+
+
 def test_pairing_equals_the_nodes_pairer_on_the_same_sequence(session, geometry):
     path, written = session
     collector, *_ = read_bag(path, ['left/motor/joint_states', 'left/encoder/joint_states'],

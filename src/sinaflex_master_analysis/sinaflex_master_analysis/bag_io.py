@@ -106,16 +106,22 @@ def _decompress(compression, data, size):
 
 
 class McapScan:
-    """Walks an MCAP file once; calls ``on_message(channel, log_time, payload)``.
+    """Walks an MCAP file once; calls ``on_message(channel, log_time, payload)`` (or
+    ``on_batch``, see __init__).
 
     ``wanted(channel)`` decides which channels' payloads are handed over (the others are
     counted only). After ``run()``: ``schemas``, ``channels``, ``counts`` per channel id,
     ``metadata`` records, ``damage`` (None for a clean file) and ``bytes_read``.
     """
 
-    def __init__(self, path, on_message, wanted=lambda ch: True, on_progress=None):
+    def __init__(self, path, on_message, wanted=lambda ch: True, on_progress=None,
+                 on_batch=None):
         self.path = path
         self.on_message = on_message
+        # on_batch(channel, chunk_bytes (uint8 array), log_times, starts, ends): the wanted
+        # messages of one chunk per channel at once, as payload offsets into the chunk
+        # (instead of one on_message call and one bytes object per message).
+        self.on_batch = on_batch
         self.wanted = wanted
         self.on_progress = on_progress
         self.schemas: Dict[int, Schema] = {}
@@ -246,6 +252,8 @@ class McapScan:
     def _chunk_records(self, data, rec_start):
         """The records of one decompressed chunk; messages take an inlined fast path (a
         chunk holds thousands of them and this loop is the reader's hot spot)."""
+        if self.on_batch is not None:
+            return self._chunk_batches(data, rec_start)
         end, o = len(data), 0
         unpack_u64, unpack_head = _U64.unpack_from, _MSG_HEAD.unpack_from
         counts, wanted, on_message = self.counts, self._wanted_ids, self.on_message
@@ -270,6 +278,44 @@ class McapScan:
             else:
                 self._handle(op, data, b0, b1, rec_start)
             o = b1
+
+    def _chunk_batches(self, data, rec_start):
+        """_chunk_records collecting the wanted messages' offsets per channel; delivered
+        when the chunk ends, or at the damage (what precedes it is not lost)."""
+        end, o = len(data), 0
+        unpack_u64, unpack_head = _U64.unpack_from, _MSG_HEAD.unpack_from
+        counts, wanted = self.counts, self._wanted_ids
+        batches = {}
+        try:
+            while o < end:
+                if o + 9 > end:
+                    raise _Broken(rec_start, 'truncated record header in chunk')
+                op = data[o]
+                b0 = o + 9
+                b1 = b0 + unpack_u64(data, o + 1)[0]
+                if b1 > end:
+                    raise _Broken(rec_start, f'record (opcode 0x{op:02x}) runs past the end '
+                                             f'of the chunk')
+                if op == OP_MESSAGE:
+                    cid, _, log_time, _ = unpack_head(data, b0)
+                    counts[cid] = counts.get(cid, 0) + 1
+                    if cid in wanted:
+                        batch = batches.get(cid)
+                        if batch is None:
+                            batch = batches[cid] = ([], [], [])
+                        batch[0].append(log_time)
+                        batch[1].append(b0 + 22)
+                        batch[2].append(b1)
+                    elif cid not in self.channels:
+                        raise _Broken(rec_start, f'message on unknown channel {cid}')
+                else:
+                    self._handle(op, data, b0, b1, rec_start)
+                o = b1
+        finally:
+            if batches:
+                chunk = np.frombuffer(data, dtype=np.uint8)
+                for cid, (log_times, starts, ends) in batches.items():
+                    self.on_batch(wanted[cid], chunk, log_times, starts, ends)
 
 
 class _Broken(Exception):
@@ -382,6 +428,34 @@ class JointStateBatch:
     malformed: List[str]           # per message: '' or the reason
 
 
+def decode_joint_state_rows(rows):
+    """Decode equal-length JointState payloads given as the rows of a (k, L) uint8 array.
+
+    The first row is decoded in full (the template); every row whose structural bytes
+    (lengths, counts, names; not padding or slack) equal the template's shares its names and
+    layout, and its stamp and positions are read for all rows at once. Returns (match (k,),
+    stamp_ns (k,), names or None, positions (k, n)); rows with match False need
+    decode_joint_state one by one.
+    """
+    k, length = rows.shape
+    none = (np.zeros(k, dtype=bool), np.zeros(k, dtype=np.int64), None, np.zeros((k, 0)))
+    try:
+        tmpl = decode_joint_state(rows[0].tobytes())
+    except ValueError:
+        return none
+    if not tmpl['little_endian']:
+        return none
+    fixed = np.zeros(length, dtype=bool)
+    for a, b in tmpl['content']:
+        fixed[a:b] = True
+    match = (rows[:, fixed] == rows[0, fixed]).all(axis=1)
+    st = np.ascontiguousarray(rows[:, 4:12]).view('<i4')
+    stamps = st[:, 0].astype(np.int64) * 1_000_000_000 + st[:, 1].view('<u4').astype(np.int64)
+    off, n = tmpl['offsets'][0]
+    positions = np.ascontiguousarray(rows[:, off:off + 8 * n]).view('<f8').astype(float)
+    return match, stamps, tuple(tmpl['name']), positions
+
+
 def decode_joint_states_bulk(payloads, log_times):
     """Decode many JointState payloads: numpy over rows that share the first one's template.
 
@@ -397,27 +471,14 @@ def decode_joint_states_bulk(payloads, log_times):
     done = np.zeros(n, dtype=bool)
     for length in np.unique(lengths):
         rows = np.flatnonzero(lengths == length)
-        try:
-            tmpl = decode_joint_state(payloads[rows[0]])
-        except ValueError:
-            continue
-        if not tmpl['little_endian'] or len(rows) < 8:
+        if len(rows) < 8:
             continue
         arr = np.frombuffer(b''.join(payloads[i] for i in rows), dtype=np.uint8).reshape(
             len(rows), int(length))
-        fixed = np.zeros(int(length), dtype=bool)
-        for a, b in tmpl['content']:
-            fixed[a:b] = True
-        same = (arr[:, fixed] == arr[0, fixed]).all(axis=1)
-        good = rows[same]
-        sub = arr[same]
-        st = sub[:, 4:12].copy().view('<i4')
-        stamps[good] = st[:, 0].astype(np.int64) * 1_000_000_000 + \
-            st[:, 1].view('<u4').astype(np.int64)
-        off, k = tmpl['offsets'][0]
-        pos = sub[:, off:off + 8 * k].copy().view('<f8')
-        name = tuple(tmpl['name'])
-        for j, i in enumerate(good):
+        match, st, name, pos = decode_joint_state_rows(arr)
+        good = rows[match]
+        stamps[good] = st[match]
+        for j, i in zip(np.flatnonzero(match), good):
             names[i] = name
             positions[i] = pos[j]
         done[good] = True

@@ -13,8 +13,6 @@ import os
 import sys
 import time
 
-import numpy as np
-
 from sinaflex_master_kinematics.geometry import GeometryError, load_geometry
 from sinaflex_master_kinematics.kinematics import HandleModel
 
@@ -180,8 +178,9 @@ def cmd_replay(args, out):
         raise InputError(f'no messages on the expected topics {wanted}; the bag has:\n'
                          f'{listing}\n(choose them with --motor-topic / --encoder-topic)')
     start_ns = end_ns = None
-    all_lt = [td.log_time_ns[0][0] for td in collector.data.values() if td.log_time_ns
-              and len(td.log_time_ns[0])]
+    lts = [td.log_times() for td in collector.data.values()]
+    lts = [a for a in lts if a.size]
+    all_lt = [int(a[0]) for a in lts]
     t0 = min(all_lt) if all_lt else 0
     if args.start is not None:
         start_ns = t0 + int(args.start * 1e9)
@@ -226,8 +225,6 @@ def cmd_replay(args, out):
             'decoded_by': {t: dict(collector.data[t].decoded_by)
                            for t in (motor[h], encoder[h])},
         }
-    lts = [np.concatenate(td.log_time_ns) for td in collector.data.values() if td.log_time_ns]
-    lts = [a for a in lts if a.size]
     duration = float((max(a.max() for a in lts) - min(a.min() for a in lts)) / 1e9) if lts \
         else 0.0
     summary = {

@@ -22,8 +22,8 @@ from sinaflex_master_kinematics.pairing import (HandlePairer, PairedSample, Reje
                                                 StreamSample, stream_joints,
                                                 validate_samples)
 
-from .bag_io import (JOINT_STATE, BagError, McapScan, decode_joint_states_bulk,
-                     is_exact_joint_state)
+from .bag_io import (JOINT_STATE, BagError, McapScan, decode_joint_state_rows,
+                     decode_joint_states_bulk, is_exact_joint_state)
 
 KINEMATICS_TYPE = 'sinaflex_master_msgs/msg/HandleKinematics'
 FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (bounded RAM)
@@ -35,16 +35,38 @@ class ReplayError(Exception):
 
 @dataclass
 class TopicData:
-    """Decoded samples of one JointState topic, in file order."""
+    """Decoded samples of one JointState topic, as blocks of messages that share a joint-name
+    list: (seq, log_time_ns, stamp_ns, names, positions (k, n)); ``seq`` is each message's
+    place in the topic's file order (malformed ones leave gaps)."""
 
     topic: str
-    log_time_ns: List[np.ndarray] = field(default_factory=list)
-    stamp_ns: List[np.ndarray] = field(default_factory=list)
-    names: List[tuple] = field(default_factory=list)
-    positions: List[np.ndarray] = field(default_factory=list)
+    blocks: List[tuple] = field(default_factory=list)
+    delivered: int = 0              # messages handed over so far (the next seq)
     malformed: Counter = field(default_factory=Counter)
     decoded_by: Counter = field(default_factory=Counter)
     schema: object = None
+
+    def add(self, seq, log_time_ns, stamp_ns, names, positions):
+        """One block of decoded messages."""
+        if len(seq):
+            self.blocks.append((np.asarray(seq, np.int64), np.asarray(log_time_ns, np.int64),
+                                np.asarray(stamp_ns, np.int64), tuple(names),
+                                np.asarray(positions, float).reshape(len(seq), -1)))
+
+    def in_file_order(self):
+        """(order, seq, log_time_ns) of all decoded messages: ``order`` sorts the blocks'
+        concatenated rows into file order."""
+        if not self.blocks:
+            z = np.zeros(0, np.int64)
+            return z, z, z
+        seq = np.concatenate([b[0] for b in self.blocks])
+        lt = np.concatenate([b[1] for b in self.blocks])
+        order = np.argsort(seq, kind='stable')
+        return order, seq[order], lt[order]
+
+    def log_times(self):
+        """Log times [ns] of the decoded messages, in file order."""
+        return self.in_file_order()[2]
 
 
 @dataclass
@@ -99,7 +121,9 @@ class _Collector:
         self.wanted = set(wanted_topics)
         self.kinematics_topics = set(kinematics_topics)
         self.data: Dict[str, TopicData] = {t: TopicData(t) for t in wanted_topics}
-        self.buffers: Dict[str, tuple] = {t: ([], []) for t in wanted_topics}
+        self.buffers: Dict[str, tuple] = {t: ([], [], []) for t in wanted_topics}
+        self.row_blocks: Dict[str, list] = {t: [] for t in wanted_topics}
+        self.pending = Counter()
         self.kinematics: Dict[str, list] = {t: [] for t in kinematics_topics}
         self.schema_kind: Dict[str, str] = {}
         self.scan = None
@@ -125,32 +149,80 @@ class _Collector:
         if ch.topic in self.kinematics:
             self.kinematics[ch.topic].append((log_time, bytes(payload)))
             return
+        td = self.data[ch.topic]
         buf = self.buffers[ch.topic]
         buf[0].append(bytes(payload))
         buf[1].append(log_time)
-        if len(buf[0]) >= FLUSH_EVERY:
-            self.flush(ch.topic)
+        buf[2].append(td.delivered)
+        td.delivered += 1
+        self._pending(ch.topic, 1)
+
+    def on_batch(self, ch, chunk, log_times, starts, ends):
+        """The wanted messages of one chunk (McapScan's on_batch): equal-length payloads are
+        gathered into (k, L) arrays with no Python object per message."""
+        if ch.topic in self.kinematics:
+            for t, a, b in zip(log_times, starts, ends):
+                self.kinematics[ch.topic].append((t, chunk[a:b].tobytes()))
+            return
+        td = self.data[ch.topic]
+        starts = np.asarray(starts, np.int64)
+        lengths = np.asarray(ends, np.int64) - starts
+        log_times = np.asarray(log_times, np.int64)
+        seq = td.delivered + np.arange(len(starts))
+        td.delivered += len(starts)
+        for length in np.unique(lengths).tolist():
+            rows = np.flatnonzero(lengths == length)
+            block = chunk[starts[rows, None] + np.arange(length)]
+            self.row_blocks[ch.topic].append((seq[rows], log_times[rows], block))
+        self._pending(ch.topic, len(starts))
+
+    def _pending(self, topic, n):
+        self.pending[topic] += n
+        if self.pending[topic] >= FLUSH_EVERY:
+            self.flush(topic)
 
     def flush(self, topic):
-        payloads, times = self.buffers[topic]
-        if not payloads:
-            return
+        """Decode what is buffered for a topic (bounded RAM: every FLUSH_EVERY messages)."""
         td = self.data[topic]
-        if self.schema_kind.get(topic) == 'bulk':
-            batch = decode_joint_states_bulk(payloads, times)
-            td.decoded_by['numpy bulk'] += len(payloads)
+        bulk = self.schema_kind.get(topic) == 'bulk'
+        blocks = self.row_blocks[topic]
+        payloads, times, seqs = self.buffers[topic]
+        if bulk:
+            # Rows of one (k, L) block that do not match its first row's layout join the
+            # one-by-one path.
+            for seq, lt, rows in blocks:
+                match, stamps, names, pos = decode_joint_state_rows(rows)
+                td.add(seq[match], lt[match], stamps[match], names or (), pos[match])
+                td.decoded_by['numpy bulk'] += int(match.sum())
+                for i in np.flatnonzero(~match).tolist():
+                    payloads.append(rows[i].tobytes())
+                    times.append(int(lt[i]))
+                    seqs.append(int(seq[i]))
         else:
-            batch = _library_decode(td.schema, payloads, times)
-            td.decoded_by['library'] += len(payloads)
-        ok = np.array([m == '' for m in batch.malformed], dtype=bool)
-        for reason in batch.malformed:
-            if reason:
-                td.malformed['malformed_message'] += 1
-        td.log_time_ns.append(batch.log_time_ns[ok])
-        td.stamp_ns.append(batch.stamp_ns[ok])
-        td.names.extend(n for n, k in zip(batch.names, ok) if k)
-        td.positions.extend(p for p, k in zip(batch.positions, ok) if k)
-        self.buffers[topic] = ([], [])
+            for seq, lt, rows in blocks:
+                payloads.extend(r.tobytes() for r in rows)
+                times.extend(lt.tolist())
+                seqs.extend(seq.tolist())
+        if payloads:
+            if bulk:
+                batch = decode_joint_states_bulk(payloads, times)
+                td.decoded_by['numpy bulk'] += len(payloads)
+            else:
+                batch = _library_decode(td.schema, payloads, times)
+                td.decoded_by['library'] += len(payloads)
+            groups: Dict[tuple, list] = {}
+            for i, (reason, names, pos) in enumerate(zip(batch.malformed, batch.names,
+                                                         batch.positions)):
+                if reason:
+                    td.malformed['malformed_message'] += 1
+                else:
+                    groups.setdefault((names, len(pos)), []).append(i)
+            for (names, _), rows in groups.items():
+                td.add([seqs[i] for i in rows], batch.log_time_ns[rows],
+                       batch.stamp_ns[rows], names, [batch.positions[i] for i in rows])
+        self.buffers[topic] = ([], [], [])
+        self.row_blocks[topic] = []
+        self.pending[topic] = 0
 
 
 def _library_decode(schema, payloads, times):
@@ -208,7 +280,8 @@ def read_bag(path, wanted_topics, kinematics_topics, progress=None):
     else:
         counts, topics, damage = Counter(), {}, None
         for f in files:
-            scan = McapScan(f, collector.on_message, on_progress=progress)
+            scan = McapScan(f, collector.on_message, on_progress=progress,
+                            on_batch=collector.on_batch)
             collector.scan = scan
             scan.wanted = collector.wanted_channel
             scan.run()
@@ -228,23 +301,23 @@ def read_bag(path, wanted_topics, kinematics_topics, progress=None):
 
 
 def _validated(geometry, stream, td: TopicData):
-    """Validate every sample of a topic with the node's rules, grouped by name list.
-
-    Returns (log times, stamps, joints (N, k), reasons list, notes list) in file order.
+    """Validate every sample of a topic with the node's rules, one block (name list) at a
+    time. Returns (log times, stamps, joints (N, k), reasons list, notes list) in file order.
     """
-    lt = np.concatenate(td.log_time_ns) if td.log_time_ns else np.zeros(0, np.int64)
-    st = np.concatenate(td.stamp_ns) if td.stamp_ns else np.zeros(0, np.int64)
+    order, _, lt = td.in_file_order()
     n = lt.size
     k = len(stream_joints(stream))
+    st = np.zeros(n, np.int64)
     joints = np.full((n, k), np.nan)
     reasons, notes = [None] * n, [()] * n
-    groups: Dict[tuple, list] = {}
-    for i, (names, pos) in enumerate(zip(td.names, td.positions)):
-        groups.setdefault((names, len(pos)), []).append(i)
-    for (names, _), rows in groups.items():
-        rows = np.array(rows)
-        pos = np.stack([td.positions[i] for i in rows]) if len(rows) else np.zeros((0, 0))
-        j, r, note = validate_samples(geometry, stream, st[rows], names, pos)
+    place = np.empty(n, np.int64)
+    place[order] = np.arange(n)        # row of the concatenated blocks -> file order
+    start = 0
+    for _, _, stamps, names, pos in td.blocks:
+        rows = place[start:start + len(stamps)]
+        start += len(stamps)
+        st[rows] = stamps
+        j, r, note = validate_samples(geometry, stream, stamps, names, pos)
         joints[rows] = j
         for i, reason in zip(rows.tolist(), r):
             reasons[i] = reason
