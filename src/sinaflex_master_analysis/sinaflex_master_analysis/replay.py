@@ -9,8 +9,13 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 import gc
 from itertools import chain
+import mmap
 import multiprocessing
 import os
+import pickle
+import shutil
+import struct
+import tempfile
 from typing import Dict, List, Optional
 
 import numpy as np
@@ -338,27 +343,89 @@ def gc_paused():
             gc.enable()
 
 
-_JOB = None
+def _child(job, k, path):
+    # In the forked worker: the outcome goes to a file in /dev/shm, its arrays out of band
+    # (pickle protocol 5) as raw bytes the parent maps without copying. A Pool's pipe takes
+    # ~0.5 s to carry the 80 MB of one handle of a 1 M-message bag.
+    try:
+        outcome = ('ok', job(k))
+    except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
+        outcome = ('error', exc)
+    buffers = []
+    try:
+        meta = pickle.dumps(outcome, protocol=5, buffer_callback=buffers.append)
+    except Exception as exc:  # noqa: BLE001 - an exception that does not pickle
+        buffers = []
+        meta = pickle.dumps(('error', RuntimeError(f'worker {k}: {outcome[1]!r} ({exc})')),
+                            protocol=5)
+    raws = [b.raw() for b in buffers]
+    with open(path, 'wb') as f:
+        f.write(struct.pack('<QQ', len(meta), len(raws)))
+        f.write(struct.pack(f'<{len(raws)}Q', *[r.nbytes for r in raws]))
+        f.write(meta)
+        for r in raws:
+            f.write(r)
 
 
-def _run_job(k):
-    return _JOB(k)
+def _load_outcome(path):
+    """(status, value) written by _child; its arrays are views of a private (copy-on-write)
+    mapping of the file, which may then be deleted."""
+    with open(path, 'rb') as f:
+        mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY)
+    n_meta, n_buf = struct.unpack_from('<QQ', mapped, 0)
+    sizes = struct.unpack_from(f'<{n_buf}Q', mapped, 16)
+    o = 16 + 8 * n_buf
+    view = memoryview(mapped)
+    meta = view[o:o + n_meta]
+    o += n_meta
+    buffers = []
+    for size in sizes:
+        buffers.append(view[o:o + size])
+        o += size
+    return pickle.loads(meta, buffers=buffers)
+
+
+def _scratch_dir(need=2 << 30):
+    """/dev/shm (memory) when it has room (a container's default 64 MB does not), else the
+    temp directory."""
+    try:
+        st = os.statvfs('/dev/shm')
+        if st.f_bavail * st.f_frsize >= need:
+            return '/dev/shm'
+    except OSError:
+        pass
+    return None
 
 
 def run_per_handle(job, n, workers=None):
     """``[job(0), ..., job(n - 1)]``, in forked processes when n > 1 and there are cores to
     spare (the handles are independent: each one's pairing, kinematics and CSV part run side
-    by side); results come back pickled, exceptions re-raised here."""
-    global _JOB
+    by side); results come back pickled, a worker's exception is re-raised here."""
     workers = min(n, os.cpu_count() or 1) if workers is None else min(workers, n)
     if workers <= 1 or 'fork' not in multiprocessing.get_all_start_methods():
         return [job(k) for k in range(n)]
-    _JOB = job
+    ctx = multiprocessing.get_context('fork')
+    tmp = tempfile.mkdtemp(prefix='sinaflex-replay-', dir=_scratch_dir())
+    results = []
     try:
-        with multiprocessing.get_context('fork').Pool(workers) as pool:
-            return pool.map(_run_job, range(n), chunksize=1)
+        for first in range(0, n, workers):
+            wave = range(first, min(first + workers, n))
+            paths = [os.path.join(tmp, f'{k}.pickle') for k in wave]
+            procs = [ctx.Process(target=_child, args=(job, k, path), daemon=True)
+                     for k, path in zip(wave, paths)]
+            for proc in procs:
+                proc.start()
+            for k, proc, path in zip(wave, procs, paths):
+                proc.join()
+                if not os.path.exists(path):
+                    raise RuntimeError(f'worker {k} died (exit code {proc.exitcode})')
+                status, value = _load_outcome(path)
+                if status == 'error':
+                    raise value
+                results.append(value)
     finally:
-        _JOB = None
+        shutil.rmtree(tmp, ignore_errors=True)
+    return results
 
 
 def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy, max_skew_ns,
