@@ -197,31 +197,33 @@ class HandlePairer:
 
     def offer(self, sample: StreamSample):
         """Store a sample of its stream; maybe pair (see the class doc)."""
-        latest = self.latest
-        previous = latest[sample.stream]
+        latest, stream = self.latest, sample.stream
+        previous = latest[stream]
         if previous is not None and sample.stamp_ns <= previous.stamp_ns:
             if previous.stamp_ns - sample.stamp_ns <= self.reset_after_ns:
                 return Rejection(STAMP_BACKWARDS,
-                                 f'{sample.stream} stamp {sample.stamp_ns} ns is not after '
+                                 f'{stream} stamp {sample.stamp_ns} ns is not after '
                                  f'the previous {previous.stamp_ns} ns')
             latest['motor'] = latest['encoder'] = None
             self.last_paired_stamp_ns = 0
             self.resets += 1
-        latest[sample.stream] = sample
-        if sample.stream not in self._triggers:
+        latest[stream] = sample
+        if stream not in self._triggers:
             return None
-        return self.pair(trigger=sample.stream)
+        return self.pair(stream)
 
     def pair(self, trigger: str = 'timer'):
         """Pair the latest samples now (the timer policy calls this)."""
-        motor, encoder = self.latest['motor'], self.latest['encoder']
+        latest = self.latest
+        motor, encoder = latest['motor'], latest['encoder']
         if motor is None or encoder is None:
             return None
-        skew = abs(motor.stamp_ns - encoder.stamp_ns)
+        t_motor, t_encoder = motor.stamp_ns, encoder.stamp_ns
+        skew = t_motor - t_encoder if t_motor > t_encoder else t_encoder - t_motor
         if skew > self.max_skew_ns:
             return Rejection(SKEW, f'motor and encoder samples are {skew / 1e6:.3f} ms apart '
                                    f'(max_skew {self.max_skew_ns / 1e6:.3f} ms)')
-        stamp = motor.stamp_ns if motor.stamp_ns > encoder.stamp_ns else encoder.stamp_ns
+        stamp = t_motor if t_motor > t_encoder else t_encoder
         if trigger == 'timer' and stamp <= self.last_paired_stamp_ns:
             return None   # nothing new since the last tick
         self.last_paired_stamp_ns = stamp
