@@ -169,17 +169,29 @@ def replay_histograms(indices, path):
     return save(fig, path)
 
 
+def occupied_cells(points_m, i, j, cell_m):
+    """Lower corners [m] of the distinct (cell_m x cell_m) cells the points occupy in the
+    plane of coordinates i, j (one 1-D unique over integer keys: a 2-D ``np.unique(axis=0)``
+    of a million points takes ~0.4 s)."""
+    ij = np.floor(points_m[:, [i, j]] / cell_m).astype(np.int64)
+    lo = ij.min(axis=0)
+    ij -= lo
+    span = int(ij[:, 1].max()) + 1
+    keys = np.unique(ij[:, 0] * span + ij[:, 1])
+    return (np.stack([keys // span, keys % span], axis=1) + lo) * cell_m
+
+
 def replay_coverage(reachable_m, paths, voxel_m, path):
     """Top (x-y) and side (y-z) views: reachable cells in grey, visited cells in colour."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for ax, (i, j, a, b) in zip(axes, ((0, 1, 'x', 'y'), (1, 2, 'y', 'z'))):
         if reachable_m is not None and len(reachable_m):
-            r = np.unique(np.floor(reachable_m[:, [i, j]] / voxel_m), axis=0) * voxel_m
+            r = occupied_cells(reachable_m, i, j, voxel_m)
             ax.scatter(r[:, 0] * 1000, r[:, 1] * 1000, s=4, c='lightgrey', marker='s',
                        linewidths=0, label='reachable')
         for handle, p in paths.items():
             if len(p):
-                v = np.unique(np.floor(p[:, [i, j]] / voxel_m), axis=0) * voxel_m
+                v = occupied_cells(p, i, j, voxel_m)
                 ax.scatter(v[:, 0] * 1000, v[:, 1] * 1000, s=4, marker='s', linewidths=0,
                            label=f'visited ({handle})')
         ax.set_xlabel(f'{a} [mm]')

@@ -132,3 +132,11 @@ def test_default_grid_has_the_papers_size(geometry):
     grid = make_grid(geometry)
     res_points = grid_positions(HandleModel.from_geometry(geometry, 'right'), grid)[0]
     assert abs(len(res_points) / 508_200 - 1) <= 0.01
+
+
+def test_occupied_cells_equal_a_2d_unique(rng=np.random.default_rng(5)):
+    from sinaflex_master_analysis.plots import occupied_cells
+    pts = rng.normal(scale=0.2, size=(20000, 3))
+    for i, j in ((0, 1), (1, 2)):
+        ref = np.unique(np.floor(pts[:, [i, j]] / 0.02), axis=0) * 0.02
+        assert np.array_equal(occupied_cells(pts, i, j, 0.02), ref)
