@@ -92,8 +92,8 @@ def main():
         c, s = joint_trig(qc)
         _, _, _, jac = chain_entries(model, c, s)
         t1 = time.perf_counter()
-        trans, rot = (dexterity._block_eigenvalues(jac, 0, xp),
-                      dexterity._block_eigenvalues(jac, 3, xp))
+        trans, rot = (dexterity._rcm_linear_eigenvalues(jac, xp),
+                      dexterity._block_eigenvalues(jac, 3, xp, dexterity.RCM_ANGULAR_COLUMNS))
         t2 = time.perf_counter()
         ok = dexterity.arrowhead_extreme_eigenvalues(*dexterity.rcm_gram_arrowhead(jac),
                                                      upper=trans[0] + rot[0])[2]

@@ -359,8 +359,30 @@ def _block_eigenvalues(entries, first_row, xp, columns=(0, 1, 2, 3, 4, 5)):
     return big, small
 
 
-# Columns that can be non-zero in the rows [v] and [w] of an RCM Jacobian (jacobian.py).
-RCM_LINEAR_COLUMNS, RCM_ANGULAR_COLUMNS = (0, 1, 2), (0, 2, 3, 4, 5)
+def _rcm_linear_eigenvalues(entries, xp):
+    """(largest, smallest) eigenvalue of J_v J_v^T for an RCM Jacobian, in closed form.
+
+    Its columns d1, d2, d3 (theta1..3; the gimbal's are zero) have d1 _|_ d2, d3 (theta1
+    swings the RCM normal to the arm plane, where theta2 and theta3 move it), so the
+    eigenvalues are |d1|^2 and those of the 2x2 Gram of d2, d3; the smaller of those as
+    |d2 x d3|^2 / larger, free of the cancellation of the trigonometric 3x3 form (exact to
+    eps where Smith's loses sqrt(eps) at a double eigenvalue).
+    """
+    d1, d2, d3 = (entries[0], entries[6], entries[12]), (entries[1], entries[7], entries[13]), \
+        (entries[2], entries[8], entries[14])
+    n1, a, c, b = _dot3(d1, d1), _dot3(d2, d2), _dot3(d3, d3), _dot3(d2, d3)
+    cross = ((d2[1] * d3[2] - d2[2] * d3[1]) ** 2 + (d2[2] * d3[0] - d2[0] * d3[2]) ** 2
+             + (d2[0] * d3[1] - d2[1] * d3[0]) ** 2)
+    half = 0.5 * (a - c)
+    big2 = 0.5 * (a + c) + xp.sqrt(half * half + b * b)
+    small2 = xp.ratio(cross, big2, 0.0)
+    if xp is FLOAT_MATH:
+        return max(n1, big2), min(n1, small2)
+    return np.maximum(n1, big2), np.minimum(n1, small2)
+
+
+# Columns that can be non-zero in the rows [w] of an RCM Jacobian (jacobian.py).
+RCM_ANGULAR_COLUMNS = (0, 2, 3, 4, 5)
 
 
 def _block_inverse_condition(big, small, xp):
@@ -385,7 +407,7 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
         entries = tuple(e / characteristic_length_m for e in entries[:18]) + tuple(entries[18:])
     xp = FLOAT_MATH if isinstance(entries[0], float) else ARRAY_MATH
     if rcm_structure:
-        trans = _block_eigenvalues(entries, 0, xp, RCM_LINEAR_COLUMNS)
+        trans = _rcm_linear_eigenvalues(entries, xp)
         rot = _block_eigenvalues(entries, 3, xp, RCM_ANGULAR_COLUMNS)
     else:
         trans, rot = _block_eigenvalues(entries, 0, xp), _block_eigenvalues(entries, 3, xp)

@@ -134,3 +134,21 @@ def test_too_few_steps_are_not_certified(model, rng):
                                                        > 50 * EPS * eig[:, -1])
     assert wrong.any()
     assert not (ok & wrong).any()
+
+
+def test_rcm_translational_index_is_exact_where_the_3x3_closed_form_is_not(model, rng):
+    # At the RCM, J_v's eigenvalues come from its structure (d1 _|_ d2, d3), not from Smith's
+    # trigonometric form: equal to an SVD of J_v to ~eps, on both paths, at singularities too.
+    q = np.concatenate([random_q(rng, 5000), np.tile([0.1, 0.3, 0.4, 0.2, 0.5, 0.3], (3, 1))])
+    q[-2, 1] = q[-2, 2] + np.pi / 2                       # folded parallelogram
+    q[-1, 2] = 1.0                                        # RCM on the theta1 axis
+    q[-1, 1] = np.arcsin(-model.rcm_distance_m * np.cos(1.0) / model.upper_arm_length_m)
+    st = evaluate(model, q)
+    sv = np.linalg.svd(st.jacobian_rcm_world[:, :3, :3], compute_uv=False)
+    ref = sv[:, -1] / sv[:, 0]
+    got = st.indices.translational_inverse_condition
+    assert np.allclose(got, ref, rtol=1e-13, atol=1e-15)
+    assert got[-1] < 1e-7 and got[-2] < 1e-7
+    for i in range(0, q.shape[0], 500):
+        one = evaluate(model, q[i]).indices.translational_inverse_condition
+        assert one == pytest.approx(got[i], rel=1e-14, abs=1e-16)
