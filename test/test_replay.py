@@ -486,3 +486,18 @@ def test_time_below_and_coverage_by_hand(geometry):
     assert 0.3 < half['fraction'] < 0.7
     none, _ = coverage(model, np.zeros((0, 3)))
     assert none['fraction'] == 0.0
+
+
+def test_synthetic_bag_command_writes_a_session_replay_reads(tmp_path):
+    bag = str(tmp_path / 'synthetic.mcap')
+    code, text = run(['synthetic-bag', bag, '--seconds', '1', '--rate-hz', '100',
+                      '--nan-every', '25'])
+    assert code == 0 and '400 JointStates' in text
+    code, text = run(['replay', bag, '--out', str(tmp_path / 'r'), '--no-figures'])
+    assert code == 0, text
+    s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    assert s['messages_read_per_topic']['right/encoder/joint_states'] == 100
+    assert s['handles']['right']['rejected'] == {'non_finite_position': 4}
+    assert s['handles']['left']['paired_samples'] > 150
+    code, _ = run(['synthetic-bag', str(tmp_path / 'nope' / 'x.mcap')])
+    assert code == EXIT_INPUT

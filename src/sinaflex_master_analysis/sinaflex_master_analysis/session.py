@@ -1,0 +1,51 @@
+"""Synthetic recorded sessions in the exact layout rosbag2 writes (MCAP, profile ros2, cdr).
+
+The console simulator's trajectory, sampled as its drivers would report it (raw readings
+through the inverse transmissions), for trying the replay without a console, and for tests
+and benchmarks.
+"""
+
+import math
+
+from sinaflex_master_kinematics.console_simulator import trajectory
+from sinaflex_master_kinematics.conversions import make_joint_state
+from sinaflex_master_kinematics.geometry import ENCODER_JOINTS, MOTOR_JOINTS
+
+from .bag_io import Rosbag2McapWriter
+
+T0_NS = 1_797_000_000_000_000_000
+
+
+def write_session(path, geometry, seconds=2.0, rate_hz=200.0, handles=('left', 'right'),
+                  nan_every=0, extra_topics=True, chunk_size=1 << 20, fill_velocity=False):
+    """A recorded session: motor and encoder JointStates of each handle at rate_hz.
+
+    Returns the list of (handle, stream, stamp_ns, names, positions) written. Every
+    ``nan_every``-th encoder sample carries a NaN. With extra_topics, a /rosout-like string
+    topic and a topic with an unusual type are written too (replay must ignore them).
+    """
+    w = Rosbag2McapWriter(path, chunk_size=chunk_size)
+    written = []
+    n = int(seconds * rate_hz)
+    for k in range(n):
+        t = k / rate_hz
+        stamp = T0_NS + int(t * 1e9)
+        for h in handles:
+            q = trajectory(geometry, h, t)
+            motor = [geometry.motor_transmissions[j].to_raw(q[j]) for j in MOTOR_JOINTS]
+            enc = [geometry.encoder_transmissions[j].to_raw(q[j]) for j in ENCODER_JOINTS]
+            if nan_every and k % nan_every == nan_every - 1:
+                enc[1] = math.nan
+            for stream, names, pos, st in (('motor', MOTOR_JOINTS, motor, stamp),
+                                           ('encoder', ENCODER_JOINTS, enc, stamp + 200_000)):
+                msg = make_joint_state(st, names, pos)
+                if fill_velocity:
+                    msg.velocity = [0.5] * len(names)
+                    msg.effort = [0.25] * len(names)
+                w.add(f'{h}/{stream}/joint_states', 'sensor_msgs/msg/JointState', msg, st)
+                written.append((h, stream, st, list(names), pos))
+        if extra_topics and k % 50 == 0:
+            from std_msgs.msg import String
+            w.add('/chatter', 'std_msgs/msg/String', String(data=f'tick {k}'), stamp)
+    w.close()
+    return written
