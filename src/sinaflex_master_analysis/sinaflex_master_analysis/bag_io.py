@@ -250,42 +250,14 @@ class McapScan:
             raise _Broken(rec_start, f'malformed record in chunk: {exc}') from None
 
     def _chunk_records(self, data, rec_start):
-        """The records of one decompressed chunk; messages take an inlined fast path (a
-        chunk holds thousands of them and this loop is the reader's hot spot)."""
-        if self.on_batch is not None:
-            return self._chunk_batches(data, rec_start)
-        end, o = len(data), 0
-        unpack_u64, unpack_head = _U64.unpack_from, _MSG_HEAD.unpack_from
-        counts, wanted, on_message = self.counts, self._wanted_ids, self.on_message
-        view = memoryview(data)
-        while o < end:
-            if o + 9 > end:
-                raise _Broken(rec_start, 'truncated record header in chunk')
-            op = data[o]
-            b0 = o + 9
-            b1 = b0 + unpack_u64(data, o + 1)[0]
-            if b1 > end:
-                raise _Broken(rec_start, f'record (opcode 0x{op:02x}) runs past the end of '
-                                         f'the chunk')
-            if op == OP_MESSAGE:
-                cid, _, log_time, _ = unpack_head(data, b0)
-                counts[cid] = counts.get(cid, 0) + 1
-                ch = wanted.get(cid)
-                if ch is not None:
-                    on_message(ch, log_time, view[b0 + 22:b1])
-                elif cid not in self.channels:
-                    raise _Broken(rec_start, f'message on unknown channel {cid}')
-            else:
-                self._handle(op, data, b0, b1, rec_start)
-            o = b1
-
-    def _chunk_batches(self, data, rec_start):
-        """_chunk_records collecting the wanted messages' offsets per channel; delivered
+        """The records of one decompressed chunk (the reader's hot spot: a chunk holds
+        thousands of messages). The wanted messages are collected as offsets and handed over
         when the chunk ends, or at the damage (what precedes it is not lost)."""
         end, o = len(data), 0
         unpack_u64, unpack_head = _U64.unpack_from, _MSG_HEAD.unpack_from
         counts, wanted = self.counts, self._wanted_ids
-        batches = {}
+        found = []          # (channel id, log time, payload start, payload end), file order
+        keep = found.append
         try:
             while o < end:
                 if o + 9 > end:
@@ -300,22 +272,34 @@ class McapScan:
                     cid, _, log_time, _ = unpack_head(data, b0)
                     counts[cid] = counts.get(cid, 0) + 1
                     if cid in wanted:
-                        batch = batches.get(cid)
-                        if batch is None:
-                            batch = batches[cid] = ([], [], [])
-                        batch[0].append(log_time)
-                        batch[1].append(b0 + 22)
-                        batch[2].append(b1)
+                        keep((cid, log_time, b0 + 22, b1))
                     elif cid not in self.channels:
                         raise _Broken(rec_start, f'message on unknown channel {cid}')
                 else:
                     self._handle(op, data, b0, b1, rec_start)
                 o = b1
         finally:
-            if batches:
-                chunk = np.frombuffer(data, dtype=np.uint8)
-                for cid, (log_times, starts, ends) in batches.items():
-                    self.on_batch(wanted[cid], chunk, log_times, starts, ends)
+            if found:
+                self._deliver(data, found)
+
+    def _deliver(self, data, found):
+        wanted = self._wanted_ids
+        if self.on_batch is None:
+            view = memoryview(data)
+            for cid, log_time, a, b in found:
+                self.on_message(wanted[cid], log_time, view[a:b])
+            return
+        batches = {}
+        for cid, log_time, a, b in found:
+            batch = batches.get(cid)
+            if batch is None:
+                batch = batches[cid] = ([], [], [])
+            batch[0].append(log_time)
+            batch[1].append(a)
+            batch[2].append(b)
+        chunk = np.frombuffer(data, dtype=np.uint8)
+        for cid, (log_times, starts, ends) in batches.items():
+            self.on_batch(wanted[cid], chunk, log_times, starts, ends)
 
 
 class _Broken(Exception):
