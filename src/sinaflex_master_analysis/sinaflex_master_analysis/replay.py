@@ -8,7 +8,7 @@ from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 import gc
-from itertools import chain
+from itertools import chain, repeat
 import mmap
 import multiprocessing
 import os
@@ -24,7 +24,7 @@ import yaml
 from sinaflex_master_kinematics.evaluation import evaluate
 from sinaflex_master_kinematics.kinematics import HandleModel
 from sinaflex_master_kinematics.pairing import (HandlePairer, PairedSample, Rejection,
-                                                StreamSample, stream_joints,
+                                                new_stream_sample, stream_joints,
                                                 validate_samples)
 
 from .bag_io import (JOINT_STATE, BagError, McapScan, decode_joint_state_rows,
@@ -465,19 +465,17 @@ def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy
         valid[here] = table[4][seq_row[here]]
     seq_stream, seq_row = seq_stream[valid].tolist(), seq_row[valid].tolist()
     pairer = HandlePairer(policy if policy != 'timer' else 'on_any', max_skew_ns)
-    offer = pairer.offer
-    # Compact columns instead of a million PairedSample objects (~300 B each), filled in
-    # blocks so that the loop itself only offers and collects.
+    # Every stream's samples built by map, then offered by map in log-time order: no Python
+    # loop of our own around the node's pairer (the replay's largest per-message cost).
+    by_stream = [list(map(new_stream_sample, zip(repeat(name), stamps, joints, notes)))
+                 for name, stamps, joints, notes, _ in tables]
+    # Compact columns instead of a million PairedSample objects (~300 B each), in blocks.
     paired = PairedColumns()
     block = 65536
     for k in range(0, len(seq_row), block):
-        results = []
-        keep = results.append
-        for s, i in zip(seq_stream[k:k + block], seq_row[k:k + block]):
-            name, stamps, joints, notes, _ = tables[s]
-            result = offer(StreamSample(name, stamps[i], joints[i], notes[i]))
-            if result is not None:
-                keep(result)
+        ordered = [by_stream[s][i] for s, i in zip(seq_stream[k:k + block],
+                                                   seq_row[k:k + block])]
+        results = list(filter(None, map(pairer.offer, ordered)))
         rejected.update(r.reason for r in results if type(r) is Rejection)
         paired.extend([r for r in results if type(r) is PairedSample])
     if pairer.resets:

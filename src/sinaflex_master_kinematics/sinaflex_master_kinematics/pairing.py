@@ -10,6 +10,7 @@ each stream of one handle and emits a paired configuration when the policy says 
 """
 
 from dataclasses import dataclass, field
+from functools import partial
 import math
 from typing import Dict, NamedTuple, Optional, Sequence, Tuple
 
@@ -64,6 +65,12 @@ class PairedSample(NamedTuple):
     gripper_rad: float
     skew_ns: int                   # |motor stamp - encoder stamp|
     trigger: str                   # the stream whose arrival produced it ('timer' for timer)
+
+
+# NamedTuple(...) goes through a Python-level __new__; tuple.__new__ builds the same object in
+# half the time (the node makes one per input, the replay one per message).
+new_stream_sample = partial(tuple.__new__, StreamSample)
+_new_paired_sample = partial(tuple.__new__, PairedSample)
 
 
 def stream_joints(stream: str) -> Tuple[str, ...]:
@@ -125,7 +132,7 @@ def validate_sample(geometry: Geometry, stream: str, stamp_ns: int, names: Seque
         if not math.isfinite(raw):
             return Rejection(NON_FINITE, f'{w} = {raw!r}')
         joints.append(table[j].to_joint(raw))
-    return StreamSample(stream, int(stamp_ns), tuple(joints), notes)
+    return new_stream_sample((stream, int(stamp_ns), tuple(joints), notes))
 
 
 def validate_samples(geometry: Geometry, stream: str, stamps_ns, names: Sequence[str],
@@ -228,4 +235,5 @@ class HandlePairer:
             return None   # nothing new since the last tick
         self.last_paired_stamp_ns = stamp
         yaw, pitch, roll, gripper = encoder.joints
-        return PairedSample(stamp, motor.joints + (yaw, pitch, roll), gripper, skew, trigger)
+        return _new_paired_sample((stamp, motor.joints + (yaw, pitch, roll), gripper, skew,
+                                   trigger))
