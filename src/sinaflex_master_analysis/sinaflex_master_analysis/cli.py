@@ -141,8 +141,8 @@ def cmd_replay(args, out):
     from .bag_io import BagError
     from .replay import (ReplayError, compare_recorded, compute_handle, gc_paused,
                          pair_handle, read_bag, run_per_handle)
-    from .replay_report import (SamplesCsv, coverage, stats, time_below, write_csv_part,
-                                write_report, write_samples_npz)
+    from .replay_report import (SamplesCsv, coverage, stats, time_below, write_report,
+                                write_samples_npz)
     t_start = time.perf_counter()
     try:
         geometry = load_geometry(args.geometry)
@@ -196,12 +196,13 @@ def cmd_replay(args, out):
         paired, rejected, noted = pair_handle(models[h], collector.data[motor[h]],
                                               collector.data[encoder[h]], args.pairing_policy,
                                               int(args.max_skew * 1e9), start_ns, end_ns)
-        hr = compute_handle(models[h], paired, rejected, noted)
-        if len(hr.t_ns):
-            write_csv_part(csv.part_path(k), h, hr)
-        return hr
+        return compute_handle(models[h], paired, rejected, noted)
     with gc_paused():
         results = dict(zip(handles, run_per_handle(replay_one, len(handles))))
+    # The CSV parts are formatted by forked writers while this process goes on (NPZ,
+    # coverage, figures, report); summary.json waits for them.
+    for k, (h, hr) in enumerate(results.items()):
+        csv.start(k, h, hr)
     for h, hr in results.items():
         if collector.kinematics.get(kin_topics[h]):
             hr.recorded_comparison = compare_recorded(models[h], hr, collector.kinematics[

@@ -64,20 +64,39 @@ CSV_ROW_FORMAT = '%.6f' + ',%.9g' * 14 + ',%d'    # t_s to 1 us; full precision:
 
 
 class SamplesCsv:
-    """samples.csv from one part per handle, each written by :func:`write_csv_part` where
-    that handle is computed (the parts of several handles are formatted in parallel);
-    ``finish()`` assembles them under one header."""
+    """samples.csv from one part per handle, each formatted by a forked process
+    (:func:`write_csv_part`) while the parent writes the NPZ, the figures and the report;
+    ``finish()`` waits and assembles the parts under one header."""
 
     def __init__(self, out_dir):
         self.path = os.path.join(out_dir, 'samples.csv')
+        self._procs = []
 
     def part_path(self, k):
         """Where the k-th handle's rows go."""
         return f'{self.path}.part{k}'
 
+    def start(self, k, handle, hr):
+        """Fork the writer of the k-th handle's rows (sequentially where there is no fork)."""
+        import multiprocessing
+        if len(hr.t_ns) == 0:
+            return
+        if 'fork' not in multiprocessing.get_all_start_methods():
+            write_csv_part(self.part_path(k), handle, hr)
+            return
+        proc = multiprocessing.get_context('fork').Process(
+            target=write_csv_part, args=(self.part_path(k), handle, hr), daemon=True)
+        proc.start()
+        self._procs.append(proc)
+
     def finish(self, parts):
-        """Concatenate parts 0..parts-1 (those written) under the header; remove them."""
+        """Wait for the writers; concatenate parts 0..parts-1 (those written) under the
+        header; remove them."""
         import shutil
+        for proc in self._procs:
+            proc.join()
+        if any(p.exitcode != 0 for p in self._procs):
+            raise OSError(f'writing {self.path} failed')
         with open(self.path + '.tmp', 'w', encoding='utf-8') as out:
             out.write('handle,' + ','.join(SAMPLE_COLUMNS) + '\n')
             out.flush()
