@@ -501,3 +501,30 @@ def test_synthetic_bag_command_writes_a_session_replay_reads(tmp_path):
     assert s['handles']['left']['paired_samples'] > 150
     code, _ = run(['synthetic-bag', str(tmp_path / 'nope' / 'x.mcap')])
     assert code == EXIT_INPUT
+
+
+@pytest.mark.parametrize('batched', [True, False])
+def test_damage_inside_a_chunk_keeps_the_messages_before_it(batched):
+    # A chunk whose 4th record runs past its end: the three messages before are handed over
+    # (per chunk batch or one by one), then the damage is raised with the chunk's offset.
+    import struct
+    from sinaflex_master_analysis import bag_io
+    ch = bag_io.Channel(7, 1, 'left/motor/joint_states', 'cdr')
+    got = []
+    scan = McapScan('unused.mcap', lambda c, t, p: got.append((t, bytes(p))),
+                    on_batch=(lambda c, chunk, ts, a, b: got.extend(
+                        (t, chunk[i:j].tobytes()) for t, i, j in zip(ts, a, b)))
+                    if batched else None)
+    scan.channels[7] = ch
+    scan._wanted_ids[7] = ch
+    records = b''
+    for k in range(3):
+        payload = bytes([k]) * (5 + k)
+        body = struct.pack('<HIQQ', 7, k, 1000 + k, 1000 + k) + payload
+        records += bytes([bag_io.OP_MESSAGE]) + struct.pack('<Q', len(body)) + body
+    records += bytes([bag_io.OP_MESSAGE]) + struct.pack('<Q', 10_000) + b'\x00' * 30
+    with pytest.raises(bag_io._Broken) as broken:
+        scan._chunk_records(records, 4321)
+    assert broken.value.offset == 4321 and 'past the end' in broken.value.reason
+    assert got == [(1000 + k, bytes([k]) * (5 + k)) for k in range(3)]
+    assert scan.counts == {7: 3}
