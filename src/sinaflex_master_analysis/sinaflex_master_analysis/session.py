@@ -7,7 +7,7 @@ and benchmarks.
 
 import math
 
-from sinaflex_master_kinematics.console_simulator import trajectory
+from sinaflex_master_kinematics.console_simulator import driver_readings
 from sinaflex_master_kinematics.conversions import make_joint_state
 from sinaflex_master_kinematics.geometry import ENCODER_JOINTS, MOTOR_JOINTS
 
@@ -21,8 +21,8 @@ def write_session(path, geometry, seconds=2.0, rate_hz=200.0, handles=('left', '
     """A recorded session: motor and encoder JointStates of each handle at rate_hz.
 
     Returns the list of (handle, stream, stamp_ns, names, positions) written. Every
-    ``nan_every``-th encoder sample carries a NaN. With extra_topics, a /rosout-like string
-    topic and a topic with an unusual type are written too (replay must ignore them).
+    ``nan_every``-th encoder sample carries a NaN. With extra_topics, a /chatter string topic
+    is written too (replay must ignore it).
     """
     w = Rosbag2McapWriter(path, chunk_size=chunk_size)
     written = []
@@ -31,9 +31,7 @@ def write_session(path, geometry, seconds=2.0, rate_hz=200.0, handles=('left', '
         t = k / rate_hz
         stamp = T0_NS + int(t * 1e9)
         for h in handles:
-            q = trajectory(geometry, h, t)
-            motor = [geometry.motor_transmissions[j].to_raw(q[j]) for j in MOTOR_JOINTS]
-            enc = [geometry.encoder_transmissions[j].to_raw(q[j]) for j in ENCODER_JOINTS]
+            motor, enc = driver_readings(geometry, h, t)
             if nan_every and k % nan_every == nan_every - 1:
                 enc[1] = math.nan
             for stream, names, pos, st in (('motor', MOTOR_JOINTS, motor, stamp),

@@ -47,6 +47,15 @@ def trajectory(geometry, handle: str, t: float):
     return out
 
 
+def driver_readings(geometry, handle: str, t: float):
+    """(motor, encoder) raw readings at time t, as the drivers report them: the trajectory
+    through the inverse of the geometry's transmissions (lists in MOTOR_JOINTS and
+    ENCODER_JOINTS order)."""
+    q = trajectory(geometry, handle, t)
+    return ([geometry.motor_transmissions[j].to_raw(q[j]) for j in MOTOR_JOINTS],
+            [geometry.encoder_transmissions[j].to_raw(q[j]) for j in ENCODER_JOINTS])
+
+
 class ConsoleSimulator(Node):
     """Publishes {handle}/motor/joint_states and {handle}/encoder/joint_states."""
 
@@ -129,9 +138,7 @@ class ConsoleSimulator(Node):
         for h in self.handles:
             if h == self.silent and t > self.silent_after:
                 continue
-            q = trajectory(self.geometry, h, t)
-            motor = [self.geometry.motor_transmissions[j].to_raw(q[j]) for j in MOTOR_JOINTS]
-            enc = [self.geometry.encoder_transmissions[j].to_raw(q[j]) for j in ENCODER_JOINTS]
+            motor, enc = driver_readings(self.geometry, h, t)
             if self.nan_left > 0:
                 enc[1] = float('nan')
             self._publish((h, 'motor'), conversions.make_joint_state(now, MOTOR_JOINTS, motor))
