@@ -26,6 +26,8 @@ class _FloatMath:
     sqrt = staticmethod(math.sqrt)
     arccos = staticmethod(math.acos)
     cos = staticmethod(math.cos)
+    maximum = staticmethod(max)
+    minimum = staticmethod(min)
 
     @staticmethod
     def clip(x, lo, hi):
@@ -44,6 +46,8 @@ class _ArrayMath:
     arccos = staticmethod(np.arccos)
     cos = staticmethod(np.cos)
     clip = staticmethod(np.clip)
+    maximum = staticmethod(np.maximum)
+    minimum = staticmethod(np.minimum)
 
     @staticmethod
     def ratio(num, den, fallback):
@@ -92,9 +96,13 @@ def gram_singular_values(matrix) -> np.ndarray:
     value's relative error grows like eps * cond^2 (1e-8 at cond = 1e4), so an exact
     singularity reads ~1e-8 instead of 0. The indices use it; tests bound the difference.
     """
+    return np.sqrt(np.maximum(gram_eigenvalues(matrix), 0.0))
+
+
+def gram_eigenvalues(matrix) -> np.ndarray:
+    """Eigenvalues, descending, of ``A A^T`` for a matrix or a batch (..., r, c) (LAPACK)."""
     a = np.asarray(matrix, dtype=float)
-    gram = a @ np.swapaxes(a, -1, -2)
-    return np.sqrt(np.maximum(np.linalg.eigvalsh(gram)[..., ::-1], 0.0))
+    return np.linalg.eigvalsh(a @ np.swapaxes(a, -1, -2))[..., ::-1]
 
 
 def sym3_eigenvalues(a11, a22, a33, a12, a13, a23, xp=ARRAY_MATH):
@@ -138,25 +146,16 @@ def rcm_gram_arrowhead(entries):
     Row scaling by a characteristic length keeps the structure. Returns (h1, h3, d, b1, b3):
     b1 and b3 are the border columns (4 entries each; b1[0] is exactly 0 and given as None).
     """
-    def col(k, rows):
-        return [entries[6 * r + k] for r in rows]
-
-    v, w, every = (0, 1, 2), (3, 4, 5), range(6)
-
-    def dot(a, b, rows):
-        x, y = col(a, rows), col(b, rows)
-        acc = x[0] * y[0]
-        for xi, yi in zip(x[1:], y[1:]):
-            acc = acc + xi * yi
-        return acc
-
-    h1, h3 = dot(0, 0, every), dot(2, 2, every)
-    g14, g15, g16 = dot(0, 3, w), dot(0, 4, w), dot(0, 5, w)
-    g34, g35, g36 = dot(2, 3, w), dot(2, 4, w), dot(2, 5, w)
-    s = dot(3, 5, w)
-    d = (dot(1, 1, v), 1.0 + s, 1.0 - s, 1.0 + 0.0 * s)
+    cols = [entries[k::6] for k in range(6)]            # whole columns [v; w]
+    lin = [c[:3] for c in cols]
+    ang = [c[3:] for c in cols]
+    h1, h3 = _dot6(cols[0], cols[0]), _dot6(cols[2], cols[2])
+    g14, g15, g16 = _dot3(ang[0], ang[3]), _dot3(ang[0], ang[4]), _dot3(ang[0], ang[5])
+    g34, g35, g36 = _dot3(ang[2], ang[3]), _dot3(ang[2], ang[4]), _dot3(ang[2], ang[5])
+    s = _dot3(ang[3], ang[5])
+    d = (_dot3(lin[1], lin[1]), 1.0 + s, 1.0 - s, 1.0 + 0.0 * s)
     b1 = (None, (g14 + g16) * _SQRT_HALF, (g14 - g16) * _SQRT_HALF, g15)
-    b3 = (dot(1, 2, v), (g34 + g36) * _SQRT_HALF, (g34 - g36) * _SQRT_HALF, g35)
+    b3 = (_dot3(lin[1], lin[2]), (g34 + g36) * _SQRT_HALF, (g34 - g36) * _SQRT_HALF, g35)
     return h1, h3, d, b1, b3
 
 
@@ -375,10 +374,7 @@ def _rcm_linear_eigenvalues(entries, xp):
              + (d2[0] * d3[1] - d2[1] * d3[0]) ** 2)
     half = 0.5 * (a - c)
     big2 = 0.5 * (a + c) + xp.sqrt(half * half + b * b)
-    small2 = xp.ratio(cross, big2, 0.0)
-    if xp is FLOAT_MATH:
-        return max(n1, big2), min(n1, small2)
-    return np.maximum(n1, big2), np.minimum(n1, small2)
+    return xp.maximum(n1, big2), xp.minimum(n1, xp.ratio(cross, big2, 0.0))
 
 
 # Columns that can be non-zero in the rows [w] of an RCM Jacobian (jacobian.py).
@@ -425,7 +421,7 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
         bad = np.flatnonzero(~ok)
         if bad.size:
             sub = np.stack([np.broadcast_to(e, ok.shape)[bad] for e in entries], -1)
-            eig = gram_singular_values(sub.reshape(-1, 6, 6)) ** 2
+            eig = gram_eigenvalues(sub.reshape(-1, 6, 6))
             lmax[bad], lmin[bad] = eig[:, 0], eig[:, -1]
         smax, smin = np.sqrt(np.maximum(lmax, 0.0)), np.sqrt(np.maximum(lmin, 0.0))
     else:
