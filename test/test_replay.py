@@ -528,3 +528,14 @@ def test_damage_inside_a_chunk_keeps_the_messages_before_it(batched):
     assert broken.value.offset == 4321 and 'past the end' in broken.value.reason
     assert got == [(1000 + k, bytes([k]) * (5 + k)) for k in range(3)]
     assert scan.counts == {7: 3}
+
+
+def test_log_time_span_equals_the_sorted_log_times(session):
+    # The CLI's window origin and duration come from the blocks without sorting them.
+    path, _ = session
+    topics = ['left/motor/joint_states', 'left/encoder/joint_states']
+    collector, *_ = read_bag(path, topics, [])
+    for t in topics:
+        td = collector.data[t]
+        _, lt = td.in_file_order()
+        assert td.log_time_span() == (int(lt[0]), int(lt.min()), int(lt.max()))

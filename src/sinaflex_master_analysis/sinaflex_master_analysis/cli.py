@@ -178,10 +178,8 @@ def cmd_replay(args, out):
         raise InputError(f'no messages on the expected topics {wanted}; the bag has:\n'
                          f'{listing}\n(choose them with --motor-topic / --encoder-topic)')
     start_ns = end_ns = None
-    lts = [td.log_times() for td in collector.data.values()]
-    lts = [a for a in lts if a.size]
-    all_lt = [int(a[0]) for a in lts]
-    t0 = min(all_lt) if all_lt else 0
+    spans = [sp for sp in (td.log_time_span() for td in collector.data.values()) if sp]
+    t0 = min(sp[0] for sp in spans) if spans else 0
     if args.start is not None:
         start_ns = t0 + int(args.start * 1e9)
     if args.end is not None:
@@ -226,8 +224,8 @@ def cmd_replay(args, out):
             'decoded_by': {t: dict(collector.data[t].decoded_by)
                            for t in (motor[h], encoder[h])},
         }
-    duration = float((max(a.max() for a in lts) - min(a.min() for a in lts)) / 1e9) if lts \
-        else 0.0
+    duration = float((max(sp[2] for sp in spans) - min(sp[1] for sp in spans)) / 1e9) \
+        if spans else 0.0
     summary = {
         'bag': os.path.abspath(args.bag), 'files': files, 'duration_s': duration,
         'messages_read_per_topic': dict(sorted(counts.items())),

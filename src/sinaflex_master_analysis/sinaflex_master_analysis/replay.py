@@ -59,19 +59,22 @@ class TopicData:
                                 np.asarray(positions, float).reshape(len(seq), -1)))
 
     def in_file_order(self):
-        """(order, seq, log_time_ns) of all decoded messages: ``order`` sorts the blocks'
-        concatenated rows into file order."""
+        """(order, log_time_ns) of all decoded messages: ``order`` sorts the blocks'
+        concatenated rows into file order; the log times are in that order."""
         if not self.blocks:
             z = np.zeros(0, np.int64)
-            return z, z, z
-        seq = np.concatenate([b[0] for b in self.blocks])
-        lt = np.concatenate([b[1] for b in self.blocks])
-        order = np.argsort(seq, kind='stable')
-        return order, seq[order], lt[order]
+            return z, z
+        order = np.argsort(np.concatenate([b[0] for b in self.blocks]), kind='stable')
+        return order, np.concatenate([b[1] for b in self.blocks])[order]
 
-    def log_times(self):
-        """Log times [ns] of the decoded messages, in file order."""
-        return self.in_file_order()[2]
+    def log_time_span(self):
+        """(first in file order, earliest, latest) log time [ns], or None with no message
+        (from the blocks, without sorting them)."""
+        if not self.blocks:
+            return None
+        seq, lt = min(self.blocks, key=lambda b: b[0].min())[:2]
+        return (int(lt[seq.argmin()]), min(int(b[1].min()) for b in self.blocks),
+                max(int(b[1].max()) for b in self.blocks))
 
 
 @dataclass
@@ -309,7 +312,7 @@ def _validated(geometry, stream, td: TopicData):
     """Validate every sample of a topic with the node's rules, one block (name list) at a
     time. Returns (log times, stamps, joints (N, k), reasons list, notes list) in file order.
     """
-    order, _, lt = td.in_file_order()
+    order, lt = td.in_file_order()
     n = lt.size
     k = len(stream_joints(stream))
     st = np.zeros(n, np.int64)
@@ -354,7 +357,7 @@ def _child(job, k, path):
     buffers = []
     try:
         meta = pickle.dumps(outcome, protocol=5, buffer_callback=buffers.append)
-    except Exception as exc:  # noqa: BLE001 - an exception that does not pickle
+    except Exception as exc:  # noqa: BLE001 - an outcome that does not pickle
         buffers = []
         meta = pickle.dumps(('error', RuntimeError(f'worker {k}: {outcome[1]!r} ({exc})')),
                             protocol=5)
@@ -399,8 +402,8 @@ def _scratch_dir(need=2 << 30):
 
 def run_per_handle(job, n, workers=None):
     """``[job(0), ..., job(n - 1)]``, in forked processes when n > 1 and there are cores to
-    spare (the handles are independent: each one's pairing, kinematics and CSV part run side
-    by side); results come back pickled, a worker's exception is re-raised here."""
+    spare (the handles are independent: each one's pairing and kinematics run side by side);
+    results come back pickled (see _child), a worker's exception is re-raised here."""
     workers = min(n, os.cpu_count() or 1) if workers is None else min(workers, n)
     if workers <= 1 or 'fork' not in multiprocessing.get_all_start_methods():
         return [job(k) for k in range(n)]
@@ -491,10 +494,6 @@ class PairedColumns:
         self.q = array('d')
         self.gripper = array('d')
         self.skew = array('q')
-
-    def add(self, p: PairedSample):
-        """Append one PairedSample."""
-        self.extend((p,))
 
     def extend(self, samples):
         """Append PairedSamples (a sequence)."""
