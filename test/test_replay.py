@@ -33,6 +33,25 @@ def session(tmp_path_factory, geometry):
     return path, written
 
 
+def _add_left_pair(writer, chans, t, encoder_lag_ns, theta3):
+    """One motor and one encoder JointState of the left handle (an mcap Writer)."""
+    from rclpy.serialization import serialize_message
+    from sinaflex_master_kinematics.conversions import make_joint_state
+    writer.add_message(chans['motor'], t, serialize_message(make_joint_state(
+        t, ['theta1', 'theta2', 'theta3'], [0.1, 0.2, theta3])), t)
+    te = t + encoder_lag_ns
+    writer.add_message(chans['encoder'], te, serialize_message(make_joint_state(
+        te, ['yaw', 'pitch', 'roll', 'gripper'], [0.1, 0.2, 0.3, 0.1])), te)
+
+
+def _replay_left(bag, tmp_path):
+    """Replay the left handle of a bag (no figures); its summary.json."""
+    code, text = run(['replay', str(bag), '--handle', 'left', '--out', str(tmp_path / 'r'),
+                      '--no-figures'])
+    assert code == 0, text
+    return json.loads((tmp_path / 'r' / 'summary.json').read_text())
+
+
 def run(argv):
     out = io.StringIO()
     return main(argv, out=out), out.getvalue()
@@ -335,9 +354,6 @@ def test_other_writers_schema_text_and_library_fallback(tmp_path, geometry):
         '# comment\nstd_msgs/Header header # c\nstring[] name\nfloat64[] position\n'
         'float64[] velocity\nfloat64[] effort\n')
     from mcap.writer import Writer
-    from rclpy.serialization import serialize_message
-
-    from sinaflex_master_kinematics.conversions import make_joint_state
     p = tmp_path / 'other.mcap'
     with open(p, 'wb') as f:
         w = Writer(f)
@@ -351,15 +367,9 @@ def test_other_writers_schema_text_and_library_fallback(tmp_path, geometry):
                  for s in ('motor', 'encoder')}
         for k in range(50):
             t = T0_NS + k * 5_000_000
-            w.add_message(chans['motor'], t, serialize_message(make_joint_state(
-                t, ['theta1', 'theta2', 'theta3'], [0.1, 0.2, 0.3])), t)
-            w.add_message(chans['encoder'], t + 1000, serialize_message(make_joint_state(
-                t + 1000, ['yaw', 'pitch', 'roll', 'gripper'], [0.1, 0.2, 0.3, 0.1])), t + 1000)
+            _add_left_pair(w, chans, t, 1000, 0.3)
         w.finish()
-    code, text = run(['replay', str(p), '--handle', 'left', '--out', str(tmp_path / 'r'),
-                      '--no-figures'])
-    assert code == 0, text
-    s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    s = _replay_left(p, tmp_path)
     assert s['handles']['left']['paired_samples'] == 99
     assert 'numpy bulk' in s['handles']['left']['decoded_by']['left/motor/joint_states']
 
@@ -396,10 +406,8 @@ def test_sqlite3_bag_through_rosbags(tmp_path, geometry, session):
 def test_topics_without_a_decodable_schema_are_listed_not_fatal(tmp_path, geometry):
     # A service-event topic and a channel without a schema (schema id 0) beside the joints.
     from mcap.writer import Writer
-    from rclpy.serialization import serialize_message
 
     from sinaflex_master_analysis.bag_io import message_definition
-    from sinaflex_master_kinematics.conversions import make_joint_state
     p = tmp_path / 'mixed.mcap'
     with open(p, 'wb') as f:
         w = Writer(f)
@@ -416,15 +424,9 @@ def test_topics_without_a_decodable_schema_are_listed_not_fatal(tmp_path, geomet
             t = T0_NS + k * 5_000_000
             w.add_message(c_svc, t, b'\x00\x01\x00\x00garbage', t)
             w.add_message(c_raw, t, b'\xde\xad\xbe\xef', t)
-            w.add_message(chans['motor'], t, serialize_message(make_joint_state(
-                t, ['theta1', 'theta2', 'theta3'], [0.1, 0.2, 0.4])), t)
-            w.add_message(chans['encoder'], t + 1, serialize_message(make_joint_state(
-                t + 1, ['yaw', 'pitch', 'roll', 'gripper'], [0.1, 0.2, 0.3, 0.1])), t + 1)
+            _add_left_pair(w, chans, t, 1, 0.4)
         w.finish()
-    code, text = run(['replay', str(p), '--handle', 'left', '--out', str(tmp_path / 'r'),
-                      '--no-figures'])
-    assert code == 0, text
-    s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    s = _replay_left(p, tmp_path)
     assert s['messages_read_per_topic']['/raw_blob'] == 30
     assert s['topic_types']['/raw_blob'] == '(no schema)'
     assert s['topic_types']['/node/get_parameters/_service_event'] == \
