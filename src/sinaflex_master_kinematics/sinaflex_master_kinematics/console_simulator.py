@@ -15,15 +15,14 @@ import math
 import random
 import sys
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
 from . import conversions
-from .spinning import spin_until_shutdown
+from .spinning import run_node
 from .geometry import ENCODER_JOINTS, MOTOR_JOINTS, GeometryError, load_geometry
 
 
@@ -154,28 +153,12 @@ def main(args=None):
     if '-h' in argv[1:] or '--help' in argv[1:]:
         print(__doc__ + '\nusage: console_simulator [--ros-args -p name:=value ...]')
         return 0
-    rclpy.init(args=argv)
-    node = None
-    code = 0
-    try:
-        node = ConsoleSimulator()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
-        if not isinstance(exc.code, int):
-            print(exc, file=sys.stderr)
-    finally:
-        if node is not None:
-            # stderr, not the logger: after Ctrl-C the context (and /rosout) is gone.
-            print(f'console_simulator: sent {node.sent} messages, dropped {node.dropped}',
-                  file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+
+    def summary(node):
+        # stderr, not the logger: after Ctrl-C the context (and /rosout) is gone.
+        print(f'console_simulator: sent {node.sent} messages, dropped {node.dropped}',
+              file=sys.stderr)
+    return run_node(argv, ConsoleSimulator, SingleThreadedExecutor, on_exit=summary)
 
 
 if __name__ == '__main__':

@@ -20,11 +20,10 @@ import time
 from collections import Counter, deque
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -36,7 +35,7 @@ from geometry_msgs.msg import PoseStamped
 from visualization_msgs.msg import MarkerArray
 
 from . import conversions
-from .spinning import spin_until_shutdown
+from .spinning import run_node
 from .evaluation import evaluate
 from .geometry import GeometryError, load_geometry
 from .kinematics import HandleModel, link_points, quaternion_from_rotation
@@ -523,27 +522,13 @@ def main(args=None):
         except (PermissionError, OSError) as exc:
             print(f'kinematics_node: cannot set SCHED_FIFO priority {rt_priority} '
                   f'({exc}); running with the normal scheduler', file=sys.stderr)
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = KinematicsNode()
+
+    def make_executor():
         if executor_kind == 'events':
             from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        else:
-            executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_shutdown(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except SystemExit as exc:
-        print(exc, file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+            return EventsExecutor()
+        return SingleThreadedExecutor()
+    return run_node(argv, KinematicsNode, make_executor)
 
 
 if __name__ == '__main__':

@@ -1,6 +1,10 @@
-"""The spin loop shared by the package's nodes (rclpy; not part of the pure core)."""
+"""The spin loop and the run-and-shut-down idiom shared by the package's nodes (rclpy; not
+part of the pure core)."""
+
+import sys
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 
 
 def spin_until_shutdown(executor, period_s: float = 0.1):
@@ -17,3 +21,33 @@ def spin_until_shutdown(executor, period_s: float = 0.1):
             if rclpy.ok():
                 raise
             break
+
+
+def run_node(argv, make_node, make_executor, on_exit=None) -> int:
+    """``rclpy.init``, spin one node until shutdown, clean up (the Jazzy idiom); the exit code.
+
+    Ctrl-C and an external shutdown end it quietly (0). A SystemExit from the node ends it
+    with its integer code, or, carrying a message, prints the message and returns 1.
+    ``on_exit(node)`` runs before the node is destroyed (a closing summary, for instance).
+    """
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until_shutdown(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+        if not isinstance(exc.code, int):
+            print(exc, file=sys.stderr)
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                on_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
