@@ -386,6 +386,27 @@ def _block_inverse_condition(big, small, xp):
     return xp.sqrt(xp.ratio(small * (small > 0.0), big, 0.0))
 
 
+def closed_form_indices(entries, xp, rcm_structure):
+    """The indices that need no 6x6 eigenvalues, from 36 entries (floats or arrays; ``xp`` is
+    FLOAT_MATH or ARRAY_MATH, or a tracer's, see straight_line.py): the (largest, smallest)
+    eigenvalues of the translational and rotational 3-row blocks, Yoshikawa's index (RCM
+    structure only; None otherwise) and the two block inverse conditions.
+    """
+    if rcm_structure:
+        trans = _rcm_linear_eigenvalues(entries, xp)
+        rot = _block_eigenvalues(entries, 3, xp, RCM_ANGULAR_COLUMNS)
+        # Block lower-triangular J: det J = det(J_v[:, :3]) det(J_w[:, 3:]), exact to eps
+        # where the product of the eigenvalues of J J^T loses the small ones.
+        j_v = [entries[i] for i in (0, 1, 2, 6, 7, 8, 12, 13, 14)]
+        j_w = [entries[i] for i in (21, 22, 23, 27, 28, 29, 33, 34, 35)]
+        yoshikawa = abs(det3_entries(j_v) * det3_entries(j_w))
+    else:
+        trans, rot = _block_eigenvalues(entries, 0, xp), _block_eigenvalues(entries, 3, xp)
+        yoshikawa = None
+    return (trans, rot, yoshikawa, _block_inverse_condition(*trans, xp),
+            _block_inverse_condition(*rot, xp))
+
+
 def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
                          chunk: int = 8192, rcm_structure: bool = False) -> DexterityIndices:
     """Indices from a Jacobian given both as 36 entries and as an array (6, 6) or (N, 6, 6).
@@ -401,20 +422,12 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
         if jacobian is not None:
             jacobian = scale_linear_rows(jacobian, characteristic_length_m)
         entries = tuple(e / characteristic_length_m for e in entries[:18]) + tuple(entries[18:])
-    xp = FLOAT_MATH if isinstance(entries[0], float) else ARRAY_MATH
+    if isinstance(entries[0], float):
+        return indices_of_one(closed_form_indices(entries, FLOAT_MATH, rcm_structure), jacobian,
+                              characteristic_length_m)
+    xp = ARRAY_MATH
+    trans, rot, yoshikawa, trans_ic, rot_ic = closed_form_indices(entries, xp, rcm_structure)
     if rcm_structure:
-        trans = _rcm_linear_eigenvalues(entries, xp)
-        rot = _block_eigenvalues(entries, 3, xp, RCM_ANGULAR_COLUMNS)
-    else:
-        trans, rot = _block_eigenvalues(entries, 0, xp), _block_eigenvalues(entries, 3, xp)
-    if xp is FLOAT_MATH:
-        # One matrix: LAPACK (one call) beats the arrowhead solver's Python float steps.
-        # gram_singular_values without its array wrappers (they cost ~2 us at 1 kHz).
-        eig = _eigvalsh_one(jacobian @ jacobian.T).tolist()
-        smax, smin = math.sqrt(max(eig[-1], 0.0)), math.sqrt(max(eig[0], 0.0))
-        if not rcm_structure:
-            yoshikawa = math.sqrt(math.prod(max(e, 0.0) for e in eig))
-    elif rcm_structure:
         # Weyl: lambda_max(J^T J) <= lambda_max(J_v J_v^T) + lambda_max(J_w J_w^T), ~2 % above.
         lmin, lmax, ok = arrowhead_extreme_eigenvalues(*rcm_gram_arrowhead(entries),
                                                        upper=trans[0] + rot[0])
@@ -430,20 +443,38 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
             sv[i:i + chunk] = gram_singular_values(jacobian[i:i + chunk])
         smax, smin = sv[:, 0], sv[:, -1]
         yoshikawa = np.prod(sv, axis=-1)
-    if rcm_structure:
-        # Block lower-triangular J: det J = det(J_v[:, :3]) det(J_w[:, 3:]), exact to eps
-        # where the product of the eigenvalues of J J^T loses the small ones.
-        j_v = [entries[i] for i in (0, 1, 2, 6, 7, 8, 12, 13, 14)]
-        j_w = [entries[i] for i in (21, 22, 23, 27, 28, 29, 33, 34, 35)]
-        yoshikawa = abs(det3_entries(j_v) * det3_entries(j_w))
     return DexterityIndices(
         sigma_min=smin,
         sigma_max=smax,
         condition_number=xp.ratio(smax, smin, np.inf),
         manipulability=xp.ratio(smin, smax, 0.0),
         yoshikawa=yoshikawa,
-        translational_inverse_condition=_block_inverse_condition(*trans, xp),
-        rotational_inverse_condition=_block_inverse_condition(*rot, xp),
+        translational_inverse_condition=trans_ic,
+        rotational_inverse_condition=rot_ic,
+        characteristic_length_m=float(characteristic_length_m),
+    )
+
+
+def indices_of_one(closed, jacobian, characteristic_length_m=1.0) -> DexterityIndices:
+    """Indices of one Jacobian from its :func:`closed_form_indices` (floats) and the (6, 6)
+    array they were computed from (linear rows already divided by the characteristic length).
+
+    One LAPACK call for the 6x6 extremes: on one matrix it beats the arrowhead solver's Python
+    float steps. (gram_singular_values without its array wrappers: they cost ~2 us at 1 kHz.)
+    """
+    trans, rot, yoshikawa, trans_ic, rot_ic = closed
+    eig = _eigvalsh_one(np.dot(jacobian, jacobian.T)).tolist()
+    smax, smin = math.sqrt(max(eig[-1], 0.0)), math.sqrt(max(eig[0], 0.0))
+    if yoshikawa is None:
+        yoshikawa = math.sqrt(math.prod(max(e, 0.0) for e in eig))
+    return DexterityIndices(
+        sigma_min=smin,
+        sigma_max=smax,
+        condition_number=FLOAT_MATH.ratio(smax, smin, math.inf),
+        manipulability=FLOAT_MATH.ratio(smin, smax, 0.0),
+        yoshikawa=yoshikawa,
+        translational_inverse_condition=trans_ic,
+        rotational_inverse_condition=rot_ic,
         characteristic_length_m=float(characteristic_length_m),
     )
 

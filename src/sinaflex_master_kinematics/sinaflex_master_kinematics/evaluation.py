@@ -11,10 +11,12 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .dexterity import DexterityIndices, check_characteristic_length, indices_from_entries
+from .dexterity import (DexterityIndices, check_characteristic_length, indices_from_entries,
+                        indices_of_one)
 from .jacobian import chain_entries, shift_entries
 from .kinematics import (HandleModel, as_joint_array, assemble, interference_free,
                          joint_trig, within_limits)
+from .straight_line import scalar_program
 
 JACOBIAN_POINTS = ('rcm', 'ee')
 
@@ -36,6 +38,24 @@ class HandleState:
     interference_free: np.ndarray   # (...,) bool
 
 
+def _evaluate_one(model, q, index_point, characteristic_length_m, ee_jacobian):
+    """One configuration through the model's generated straight-line program (the same
+    formulas as the batch, traced once: straight_line.py)."""
+    program = scalar_program(model, index_point, characteristic_length_m, ee_jacobian)
+    out = program.program(*q.tolist())
+    # One array for everything, sliced into views: one numpy call instead of five.
+    flat = np.fromiter(out, float, len(out))
+    R, p_rcm, p_ee = flat[:9].reshape(3, 3), flat[9:12], flat[12:15]
+    j_rcm = flat[15:51].reshape(6, 6)
+    j_ee = flat[51:87].reshape(6, 6) if program.ee_jacobian else None
+    a, b = program.index_jacobian
+    k = program.closed_forms
+    idx = indices_of_one(((out[k], out[k + 1]), (out[k + 2], out[k + 3]),
+                          out[k + 4] if index_point == 'rcm' else None, out[k + 5], out[k + 6]),
+                         flat[a:b].reshape(6, 6), characteristic_length_m)
+    return R, p_rcm, p_ee, j_rcm, j_ee, idx
+
+
 def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=True,
                     keep_jacobians=True):
     c, s = joint_trig(q)
@@ -43,17 +63,10 @@ def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=
     j_ee = None
     if ee_jacobian or index_point == 'ee':
         j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm)))
-    if q.ndim == 1:
-        # One array for everything, sliced into views: one numpy call instead of five.
-        flat = np.array(r + p_rcm + p_ee + j_rcm + (j_ee or ()), dtype=float)
-        R, p_rcm_a, p_ee_a = flat[:9].reshape(3, 3), flat[9:12], flat[12:15]
-        j_rcm_a = flat[15:51].reshape(6, 6)
-        j_ee_a = flat[51:].reshape(6, 6) if j_ee is not None else None
-    else:
-        R, p_rcm_a, p_ee_a = assemble(r, (3, 3)), assemble(p_rcm, (3,)), assemble(p_ee, (3,))
-        # The batched RCM indices need no (N, 6, 6) array (see indices_from_entries).
-        j_rcm_a = assemble(j_rcm, (6, 6)) if keep_jacobians else None
-        j_ee_a = assemble(j_ee, (6, 6)) if j_ee is not None else None
+    R, p_rcm_a, p_ee_a = assemble(r, (3, 3)), assemble(p_rcm, (3,)), assemble(p_ee, (3,))
+    # The batched RCM indices need no (N, 6, 6) array (see indices_from_entries).
+    j_rcm_a = assemble(j_rcm, (6, 6)) if keep_jacobians else None
+    j_ee_a = assemble(j_ee, (6, 6)) if j_ee is not None else None
     if index_point == 'rcm':
         idx = indices_from_entries(j_rcm, j_rcm_a, characteristic_length_m,
                                    rcm_structure=True)
@@ -79,8 +92,8 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     q = as_joint_array(q)
     geometry = model.geometry
     if q.ndim == 1:
-        R, p_rcm, p_ee, j_rcm, j_ee, idx = _evaluate_block(model, q, index_point,
-                                                           characteristic_length_m, ee_jacobian)
+        R, p_rcm, p_ee, j_rcm, j_ee, idx = _evaluate_one(model, q, index_point,
+                                                         characteristic_length_m, ee_jacobian)
         return HandleState(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
                            bool(within_limits(geometry, q)),
                            bool(interference_free(geometry, q)))

@@ -20,6 +20,7 @@ Frames and conventions (docs/kinematics.md derives them):
 
 from dataclasses import dataclass
 import math
+import operator
 
 import numpy as np
 
@@ -68,6 +69,9 @@ def as_joint_array(q, name='joint positions') -> np.ndarray:
     Non-finite values are rejected: the core never turns a NaN into a plausible pose.
     """
     arr = np.asarray(q, dtype=float)
+    # One configuration (the 1 kHz path): math.isfinite on floats is 4x cheaper than numpy.
+    if arr.shape == (6,) and all(map(math.isfinite, arr.tolist())):
+        return arr
     if arr.ndim not in (1, 2) or arr.shape[-1] != 6:
         raise ValueError(f'{name}: expected 6 values [theta1 theta2 theta3 yaw pitch roll] '
                          f'per configuration, got shape {arr.shape}')
@@ -293,7 +297,9 @@ def within_limits(geometry: Geometry, q) -> np.ndarray:
     """True where every joint of q (shape (6,) or (N, 6)) lies within its limits (bool)."""
     lower, upper = geometry.limits_array(KINEMATIC_JOINTS)
     if isinstance(q, np.ndarray) and q.ndim == 1:
-        return all(lo <= x <= hi for lo, x, hi in zip(lower, q.tolist(), upper))
+        values = q.tolist()
+        # map over C comparisons: no generator frame on the 1 kHz path.
+        return all(map(operator.le, lower, values)) and all(map(operator.le, values, upper))
     q = np.asarray(q, dtype=float)
     return np.all((q >= np.array(lower)) & (q <= np.array(upper)), axis=-1)
 
