@@ -4,7 +4,8 @@
 Run by hand: scripts/with-env python bench/kinematics_bench.py
 
 Prints
-- scalar latency of one evaluation (FK + RCM and EE Jacobians + all indices) [us], median/p99,
+- scalar latency of one evaluation (FK + RCM Jacobian + all indices, then with the EE
+  Jacobian as well) [us], median/p99,
 - batched throughput over 508,200 random configurations [configurations/s, wall time] with
   and without keeping the (N, 6, 6) Jacobians, and the peak memory of each batch (tracemalloc),
 - the time of each stage of the batch, and the arrowhead solver against LAPACK.
@@ -23,8 +24,10 @@ from sinaflex_master_kinematics import dexterity
 from sinaflex_master_kinematics.dexterity import gram_singular_values
 from sinaflex_master_kinematics.evaluation import evaluate
 from sinaflex_master_kinematics.geometry import load_geometry
-from sinaflex_master_kinematics.jacobian import chain_entries
-from sinaflex_master_kinematics.kinematics import HandleModel, forward_kinematics, joint_trig
+from sinaflex_master_kinematics.jacobian import rcm_jacobian_entries
+from sinaflex_master_kinematics.kinematics import (HandleModel, assemble, forward_kinematics,
+                                                   joint_trig)
+from sinaflex_master_kinematics.straight_line import batch_program
 
 
 def machine():
@@ -51,22 +54,26 @@ def main():
     q = q_all[:args.n]
     print(f'machine: {machine()}')
 
-    # Scalar path: one configuration at a time, as in the node's 1 kHz callback.
+    # Scalar path: one configuration at a time, as in the node's 1 kHz callback; with and
+    # without the EE-point Jacobian (the node computes it only when H/kinematics has a
+    # subscriber).
     qs = q_all[:args.calls]
-    for i in range(200):
-        evaluate(model, qs[i])
-    t = np.empty(args.calls)
     clock = time.perf_counter_ns
-    for i in range(args.calls):
-        t0 = clock()
-        evaluate(model, qs[i])
-        t[i] = clock() - t0
-    t /= 1e3
+    for ee, what in ((False, 'FK + RCM Jacobian + indices'),
+                     (True, 'FK + RCM and EE Jacobians + indices')):
+        for i in range(200):
+            evaluate(model, qs[i], ee_jacobian=ee)
+        t = np.empty(args.calls)
+        for i in range(args.calls):
+            t0 = clock()
+            evaluate(model, qs[i], ee_jacobian=ee)
+            t[i] = clock() - t0
+        t /= 1e3
+        print(f'scalar {what}: median {np.median(t):.1f} us, p99 {np.percentile(t, 99):.1f} us, '
+              f'max {t.max():.0f} us ({args.calls} calls)')
     fk_only = min(timeit.repeat(lambda: forward_kinematics(model, qs[0]), number=2000,
                                 repeat=3)) / 2000 * 1e6
-    print(f'scalar FK + Jacobians + indices: median {np.median(t):.1f} us, '
-          f'p99 {np.percentile(t, 99):.1f} us, max {t.max():.0f} us ({args.calls} calls); '
-          f'FK alone {fk_only:.1f} us')
+    print(f'scalar FK alone (interpreted, forward_kinematics): {fk_only:.1f} us')
 
     for keep in (False, True):
         best = min(_timed(lambda: evaluate(model, q, keep_jacobians=keep))
@@ -80,33 +87,37 @@ def main():
               f'{best:.3f} s, {args.n / best:,.0f} configurations/s, '
               f'peak {peak / 2**20:.0f} MiB')
 
-    # Stage split of the batch (chunks of 16384, as evaluate does): the 6x6 extreme
-    # eigenvalues by the arrowhead solver against LAPACK on the same Jacobians.
+    # Stage split of the batch (chunks of 16384, as evaluate does): the generated program
+    # (FK, Jacobian entries, closed forms, the Gram arrowheads), then the 6x6 extreme
+    # eigenvalues by the arrowhead solver, against LAPACK on the same Jacobians.
     chunk = 16384
-    t_fk = t_lapack = t_arrow = t_blocks = 0.0
+    t_trig = t_program = t_lapack = t_arrow = 0.0
     uncertified = 0
-    xp = dexterity.ARRAY_MATH
+    program = batch_program(model, keep_jacobians=False)
     for i in range(0, args.n, chunk):
         qc = q[i:i + chunk]
         t0 = time.perf_counter()
         c, s = joint_trig(qc)
-        _, _, _, jac = chain_entries(model, c, s)
         t1 = time.perf_counter()
-        trans, rot = (dexterity._rcm_linear_eigenvalues(jac, xp),
-                      dexterity._block_eigenvalues(jac, 3, xp, dexterity.RCM_ANGULAR_COLUMNS))
+        out = program(c, s)
         t2 = time.perf_counter()
-        ok = dexterity.arrowhead_extreme_eigenvalues(*dexterity.rcm_gram_arrowhead(jac),
-                                                     upper=trans[0] + rot[0])[2]
+        arrow = program.group(out, 'arrowhead')
+        h1, h3, d0, d1, d2, d3, b11, b12, b13, b30, b31, b32, b33 = arrow
+        upper = program.group(out, 'translational')[0] + program.group(out, 'rotational')[0]
+        ok = dexterity.arrowhead_extreme_eigenvalues(h1, h3, (d0, d1, d2, d3),
+                                                     (None, b11, b12, b13),
+                                                     (b30, b31, b32, b33), upper=upper)[2]
         t3 = time.perf_counter()
-        J = np.moveaxis(np.array(jac).reshape(6, 6, -1), -1, 0)
+        J = assemble(rcm_jacobian_entries(model, c, s), (6, 6))
         t4 = time.perf_counter()
         gram_singular_values(J)
         t_lapack += time.perf_counter() - t4
-        t_fk += t1 - t0
-        t_blocks += t2 - t1
+        t_trig += t1 - t0
+        t_program += t2 - t1
         t_arrow += t3 - t2
         uncertified += int(np.count_nonzero(~ok))
-    print(f'stages: FK + Jacobian entries {t_fk:.3f} s, 3x3 block eigenvalues {t_blocks:.3f} s, '
+    print(f'stages: joint cos/sin {t_trig:.3f} s, generated program ({program.n_operations} '
+          f'operations: poses, Jacobian entries, 3x3 blocks, arrowheads) {t_program:.3f} s, '
           f'6x6 extremes by the arrowhead solver {t_arrow:.3f} s ({uncertified:,} rows '
           f'= {100 * uncertified / args.n:.1f} % left to LAPACK), the same by LAPACK eigvalsh '
           f'of J J^T {t_lapack:.3f} s')

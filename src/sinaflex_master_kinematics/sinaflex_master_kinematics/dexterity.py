@@ -425,29 +425,59 @@ def indices_from_entries(entries, jacobian, characteristic_length_m=1.0,
     if isinstance(entries[0], float):
         return indices_of_one(closed_form_indices(entries, FLOAT_MATH, rcm_structure), jacobian,
                               characteristic_length_m)
-    xp = ARRAY_MATH
-    trans, rot, yoshikawa, trans_ic, rot_ic = closed_form_indices(entries, xp, rcm_structure)
-    if rcm_structure:
-        # Weyl: lambda_max(J^T J) <= lambda_max(J_v J_v^T) + lambda_max(J_w J_w^T), ~2 % above.
-        lmin, lmax, ok = arrowhead_extreme_eigenvalues(*rcm_gram_arrowhead(entries),
-                                                       upper=trans[0] + rot[0])
-        bad = np.flatnonzero(~ok)
-        if bad.size:
-            sub = np.stack([np.broadcast_to(e, ok.shape)[bad] for e in entries], -1)
-            eig = gram_eigenvalues(sub.reshape(-1, 6, 6))
-            lmax[bad], lmin[bad] = eig[:, 0], eig[:, -1]
-        smax, smin = np.sqrt(np.maximum(lmax, 0.0)), np.sqrt(np.maximum(lmin, 0.0))
-    else:
-        sv = np.empty((jacobian.shape[0], 6))
-        for i in range(0, jacobian.shape[0], chunk):
-            sv[i:i + chunk] = gram_singular_values(jacobian[i:i + chunk])
-        smax, smin = sv[:, 0], sv[:, -1]
-        yoshikawa = np.prod(sv, axis=-1)
+    closed = closed_form_indices(entries, ARRAY_MATH, rcm_structure)
+    if not rcm_structure:
+        return lapack_indices_of_batch(closed, jacobian, characteristic_length_m, chunk)
+    h1, h3, d, b1, b3 = rcm_gram_arrowhead(entries)
+
+    def rows_of(rows):
+        sub = np.stack([np.broadcast_to(e, h1.shape)[rows] for e in entries], -1)
+        return sub.reshape(-1, 6, 6)
+    return rcm_indices_of_batch(closed, (h1, h3, *d, *b1[1:], *b3), rows_of,
+                                characteristic_length_m)
+
+
+def rcm_indices_of_batch(closed, arrowhead, jacobian_rows,
+                         characteristic_length_m=1.0) -> DexterityIndices:
+    """Indices of a batch of RCM Jacobians from their :func:`closed_form_indices` (arrays),
+    their Gram arrowheads (h1, h3, d0..d3, b1[1:], b3: 13 arrays, see
+    :func:`rcm_gram_arrowhead`) and ``jacobian_rows(rows)``, which returns the (k, 6, 6)
+    Jacobians of the given rows (linear rows divided by the characteristic length) for the
+    few that the certified arrowhead solver leaves to LAPACK.
+    """
+    trans, rot, yoshikawa, trans_ic, rot_ic = closed
+    h1, h3, d0, d1, d2, d3, b11, b12, b13, b30, b31, b32, b33 = arrowhead
+    # Weyl: lambda_max(J^T J) <= lambda_max(J_v J_v^T) + lambda_max(J_w J_w^T), ~2 % above.
+    lmin, lmax, ok = arrowhead_extreme_eigenvalues(h1, h3, (d0, d1, d2, d3),
+                                                   (None, b11, b12, b13), (b30, b31, b32, b33),
+                                                   upper=trans[0] + rot[0])
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        eig = gram_eigenvalues(jacobian_rows(bad))
+        lmax[bad], lmin[bad] = eig[:, 0], eig[:, -1]
+    smax, smin = np.sqrt(np.maximum(lmax, 0.0)), np.sqrt(np.maximum(lmin, 0.0))
+    return _batch_indices(smin, smax, yoshikawa, trans_ic, rot_ic, characteristic_length_m)
+
+
+def lapack_indices_of_batch(closed, jacobian, characteristic_length_m=1.0,
+                            chunk: int = 8192) -> DexterityIndices:
+    """Indices of a batch of Jacobians (N, 6, 6) with no known structure (linear rows
+    already divided by the characteristic length) from their :func:`closed_form_indices`:
+    the 6x6 singular values by LAPACK, in cache-sized chunks."""
+    trans, rot, _, trans_ic, rot_ic = closed
+    sv = np.empty((jacobian.shape[0], 6))
+    for i in range(0, jacobian.shape[0], chunk):
+        sv[i:i + chunk] = gram_singular_values(jacobian[i:i + chunk])
+    return _batch_indices(sv[:, -1], sv[:, 0], np.prod(sv, axis=-1), trans_ic, rot_ic,
+                          characteristic_length_m)
+
+
+def _batch_indices(smin, smax, yoshikawa, trans_ic, rot_ic, characteristic_length_m):
     return DexterityIndices(
         sigma_min=smin,
         sigma_max=smax,
-        condition_number=xp.ratio(smax, smin, np.inf),
-        manipulability=xp.ratio(smin, smax, 0.0),
+        condition_number=ARRAY_MATH.ratio(smax, smin, np.inf),
+        manipulability=ARRAY_MATH.ratio(smin, smax, 0.0),
         yoshikawa=yoshikawa,
         translational_inverse_condition=trans_ic,
         rotational_inverse_condition=rot_ic,

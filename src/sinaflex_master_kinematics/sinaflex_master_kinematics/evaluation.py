@@ -11,12 +11,12 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .dexterity import (DexterityIndices, check_characteristic_length, indices_from_entries,
-                        indices_of_one)
-from .jacobian import chain_entries, shift_entries
+from .dexterity import (DexterityIndices, check_characteristic_length, indices_of_one,
+                        lapack_indices_of_batch, rcm_indices_of_batch, scale_linear_rows)
+from .jacobian import rcm_jacobian_entries
 from .kinematics import (HandleModel, as_joint_array, assemble, interference_free,
                          joint_trig, within_limits)
-from .straight_line import scalar_program
+from .straight_line import batch_program, scalar_program
 
 JACOBIAN_POINTS = ('rcm', 'ee')
 
@@ -56,23 +56,50 @@ def _evaluate_one(model, q, index_point, characteristic_length_m, ee_jacobian):
     return R, p_rcm, p_ee, j_rcm, j_ee, idx
 
 
-def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian=True,
-                    keep_jacobians=True):
-    c, s = joint_trig(q)
-    r, p_rcm, p_ee, j_rcm = chain_entries(model, c, s)
-    j_ee = None
-    if ee_jacobian or index_point == 'ee':
-        j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm)))
-    R, p_rcm_a, p_ee_a = assemble(r, (3, 3)), assemble(p_rcm, (3,)), assemble(p_ee, (3,))
-    # The batched RCM indices need no (N, 6, 6) array (see indices_from_entries).
-    j_rcm_a = assemble(j_rcm, (6, 6)) if keep_jacobians else None
-    j_ee_a = assemble(j_ee, (6, 6)) if j_ee is not None else None
-    if index_point == 'rcm':
-        idx = indices_from_entries(j_rcm, j_rcm_a, characteristic_length_m,
-                                   rcm_structure=True)
+def _scatter(values, dest):
+    """Write entries (arrays (k,)) into the columns of dest (k, len(values))."""
+    if len(values) <= 4:
+        for i, v in enumerate(values):
+            dest[:, i] = v
     else:
-        idx = indices_from_entries(j_ee, j_ee_a, characteristic_length_m)
-    return R, p_rcm_a, p_ee_a, j_rcm_a, j_ee_a, idx
+        # Strided writes of many columns cost more than gathering rows and one transpose.
+        rows = np.empty((len(values), dest.shape[0]))
+        for i, v in enumerate(values):
+            rows[i] = v
+        dest[...] = rows.T
+
+
+def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian,
+                    keep_jacobians, dest):
+    """A chunk of configurations through the model's generated numpy program; writes the
+    poses (and Jacobians) into ``dest`` (R, p_rcm, p_ee, j_rcm, j_ee: the chunk's rows,
+    flattened to (k, 9), (k, 3), (k, 3), (k, 36), (k, 36); None where not kept), returns the
+    indices."""
+    program = batch_program(model, index_point, characteristic_length_m, ee_jacobian,
+                            keep_jacobians)
+    c, s = joint_trig(q)
+    out = program(c, s)
+    group = program.group
+    for name, d in zip(('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'jacobian_rcm_world',
+                        'jacobian_ee_world'), dest):
+        if d is not None:
+            _scatter(group(out, name), d)
+    yoshikawa, = group(out, 'yoshikawa')
+    closed = (group(out, 'translational'), group(out, 'rotational'),
+              yoshikawa if index_point == 'rcm' else None,
+              *group(out, 'translational_inverse_condition'),
+              *group(out, 'rotational_inverse_condition'))
+    if index_point == 'ee':
+        return lapack_indices_of_batch(closed, assemble(group(out, 'index_jacobian'), (6, 6)),
+                                       characteristic_length_m)
+
+    def jacobian_rows(rows):
+        # The few rows the arrowhead solver cannot certify, recomputed (no (N, 6, 6)).
+        jac = assemble(rcm_jacobian_entries(model, tuple(x[rows] for x in c),
+                                            tuple(x[rows] for x in s)), (6, 6))
+        return scale_linear_rows(jac, characteristic_length_m)
+    return rcm_indices_of_batch(closed, group(out, 'arrowhead'), jacobian_rows,
+                                characteristic_length_m)
 
 
 def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
@@ -104,19 +131,19 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     j_ee = np.empty((n, 6, 6)) if keep_jacobians and ee_jacobian else None
     fields = {k: np.empty(n) for k in DexterityIndices.__dataclass_fields__
               if k != 'characteristic_length_m'}
+    within, free = np.empty(n, bool), np.empty(n, bool)
+    flat = [None if a is None else a.reshape(n, -1) for a in (R, p_rcm, p_ee, j_rcm, j_ee)]
     for i in range(0, n, chunk):
         sl = slice(i, min(i + chunk, n))
-        out = _evaluate_block(model, q[sl], index_point, characteristic_length_m,
-                              ee_jacobian and keep_jacobians, keep_jacobians)
-        R[sl], p_rcm[sl], p_ee[sl] = out[0], out[1], out[2]
-        if keep_jacobians:
-            j_rcm[sl] = out[3]
-            if j_ee is not None:
-                j_ee[sl] = out[4]
+        idx = _evaluate_block(model, q[sl], index_point, characteristic_length_m,
+                              ee_jacobian and keep_jacobians, keep_jacobians,
+                              [None if a is None else a[sl] for a in flat])
         for k, arr in fields.items():
-            arr[sl] = getattr(out[5], k)
+            arr[sl] = getattr(idx, k)
+        # The limits per chunk too, while its joints are in the cache.
+        within[sl], free[sl] = within_limits(geometry, q[sl]), interference_free(geometry, q[sl])
         if progress is not None:
             progress(sl.stop - sl.start)
     idx = DexterityIndices(**fields, characteristic_length_m=float(characteristic_length_m))
     return HandleState(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
-                       within_limits(geometry, q), interference_free(geometry, q))
+                       within, free)

@@ -17,7 +17,9 @@ IEEE arithmetic does not notice, so the result equals the interpreted formulas' 
 import math
 import numbers
 
-from .dexterity import closed_form_indices
+import numpy as np
+
+from .dexterity import ARRAY_MATH, closed_form_indices, rcm_gram_arrowhead
 from .jacobian import chain_entries, shift_entries
 
 _COMMUTATIVE = frozenset('+*')
@@ -157,25 +159,29 @@ class _Trace:
         return self.emit(f'{fn}({", ".join(self.text(a) for a in args)})', *args)
 
     def live_lines(self, outputs):
-        """The lines that the outputs need, in order (dead code dropped)."""
+        """The (target, expression, names read) lines that the outputs need, in order (dead
+        code dropped)."""
         needed = {o.name for o in outputs if isinstance(o, _Sym)}
         keep = []
-        for target, expr, deps in reversed(self.lines):
-            if target in needed:
-                keep.append(f'{target} = {expr}')
-                needed.update(deps)
+        for line in reversed(self.lines):
+            if line[0] in needed:
+                keep.append(line)
+                needed.update(line[2])
         return keep[::-1]
 
 
 _FUNCTIONS = {'sqrt': math.sqrt, 'acos': math.acos, 'cos': math.cos, 'sin': math.sin,
               'max': max, 'min': min, 'abs': abs}
+_ARRAY_FUNCTIONS = {'sqrt': np.sqrt, 'acos': np.arccos, 'cos': np.cos, 'sin': np.sin,
+                    'max': np.maximum, 'min': np.minimum, 'abs': np.abs,
+                    'ratio': ARRAY_MATH.ratio}
 
 
 class _TraceMath:
-    """dexterity.FLOAT_MATH's functions, recorded (the same float functions when run)."""
+    """dexterity.FLOAT_MATH / ARRAY_MATH's functions, recorded."""
 
-    def __init__(self, trace):
-        self.t = trace
+    def __init__(self, trace, arrays=False):
+        self.t, self.arrays = trace, arrays
 
     def sqrt(self, x):
         return self.t.call('sqrt', x)
@@ -199,25 +205,75 @@ class _TraceMath:
         t = self.t
         if all(_is_number(v) for v in (num, den)):
             return num / den if den > 0.0 else fallback
+        if self.arrays:
+            return t.emit(f'ratio({t.text(num)}, {t.text(den)}, {t.text(fallback)})',
+                          num, den, fallback)
         return t.emit(f'({t.text(num)} / {t.text(den)} if {t.text(den)} > 0.0 '
                       f'else {t.text(fallback)})', num, den, fallback)
 
 
-# Output layout of a program: name -> (start, stop) in the returned tuple.
-def _layout(ee_jacobian, scaled_index_jacobian):
-    sizes = [('R_base_ee', 9), ('p_base_rcm_m', 3), ('p_base_ee_m', 3),
-             ('jacobian_rcm_world', 36)]
+def _compile(trace, label, params, groups, arrays):
+    """Compile the trace into ``program(*params)`` returning the groups' values flat.
+
+    With arrays, each temporary is deleted after its last use: keeping ~300 arrays of a
+    chunk alive until the return pushes the working set out of the cache (1.5x slower).
+    Returns (function, source, layout {group: (start, stop)}, number of operations).
+    """
+    outputs = [v for _, values in groups for v in values]
+    lines = trace.live_lines(outputs)
+    if arrays:
+        keep = {o.name for o in outputs if isinstance(o, _Sym)}
+        last = {}
+        for i, (_, _, deps) in enumerate(lines):
+            for d in deps:
+                last[d] = i
+        body = []
+        for i, (target, expr, deps) in enumerate(lines):
+            body.append(f'{target} = {expr}')
+            dead = sorted({d for d in deps if last[d] == i and d not in keep
+                           and d not in params})
+            if dead:
+                body.append(f'del {", ".join(dead)}')
+    else:
+        body = [f'{target} = {expr}' for target, expr, _ in lines]
+    layout, k = {}, 0
+    for name, values in groups:
+        layout[name] = (k, k + len(values))
+        k += len(values)
+    source = (f'def program({", ".join(params)}):\n    ' + '\n    '.join(body)
+              + f'\n    return ({", ".join(trace.text(v) for v in outputs)},)\n')
+    namespace = dict(_ARRAY_FUNCTIONS if arrays else _FUNCTIONS, nan=math.nan, inf=math.inf)
+    exec(compile(source, f'<straight_line {label}>', 'exec'), namespace)
+    return namespace['program'], source, layout, len(lines)
+
+
+def _handle_groups(model, c, s, xp, index_point, length, ee_jacobian, rcm_jacobian,
+                   index_jacobian, arrowhead):
+    """The named output groups of one handle, traced: poses, Jacobians, closed forms and
+    (arrowhead) the RCM Gram's arrowhead for the batched 6x6 extremes."""
+    r, p_rcm, p_ee, j_rcm = chain_entries(model, c, s)
+    j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm))) \
+        if ee_jacobian else ()
+    rcm = index_point == 'rcm'
+    j_idx = j_rcm if rcm else j_ee
+    if length != 1.0:
+        j_idx = tuple(e / length for e in j_idx[:18]) + tuple(j_idx[18:])
+    trans, rot, yoshikawa, trans_ic, rot_ic = closed_form_indices(j_idx, xp, rcm)
+    groups = [('R_base_ee', r), ('p_base_rcm_m', p_rcm), ('p_base_ee_m', p_ee)]
+    if rcm_jacobian:
+        groups.append(('jacobian_rcm_world', j_rcm))
     if ee_jacobian:
-        sizes.append(('jacobian_ee_world', 36))
-    if scaled_index_jacobian:
-        sizes.append(('index_jacobian', 36))
-    sizes += [('translational', 2), ('rotational', 2), ('yoshikawa', 1),
-              ('translational_inverse_condition', 1), ('rotational_inverse_condition', 1)]
-    out, k = {}, 0
-    for name, n in sizes:
-        out[name] = (k, k + n)
-        k += n
-    return out
+        groups.append(('jacobian_ee_world', j_ee))
+    if index_jacobian:
+        groups.append(('index_jacobian', j_idx))
+    groups += [('translational', trans), ('rotational', rot),
+               ('yoshikawa', (math.nan if yoshikawa is None else yoshikawa,)),
+               ('translational_inverse_condition', (trans_ic,)),
+               ('rotational_inverse_condition', (rot_ic,))]
+    if arrowhead:
+        h1, h3, d, b1, b3 = rcm_gram_arrowhead(j_idx)
+        groups.append(('arrowhead', (h1, h3) + tuple(d) + tuple(b1[1:]) + tuple(b3)))
+    return groups
 
 
 class ScalarProgram:
@@ -236,46 +292,72 @@ class ScalarProgram:
                  ee_jacobian=True):
         ee_jacobian = ee_jacobian or index_point == 'ee'
         length = float(characteristic_length_m)
+        scaled = length != 1.0 or index_point != 'rcm'
         trace = _Trace()
-        xp = _TraceMath(trace)
         q = [trace.symbol(f'q{i}') for i in range(6)]
         c = tuple(trace.call('cos', qi) for qi in q)
         s = tuple(trace.call('sin', qi) for qi in q)
-        r, p_rcm, p_ee, j_rcm = chain_entries(model, c, s)
-        j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm))) \
-            if ee_jacobian else ()
-        rcm = index_point == 'rcm'
-        j_idx = j_rcm if rcm else j_ee
-        if length != 1.0:
-            j_idx = tuple(e / length for e in j_idx[:18]) + tuple(j_idx[18:])
-        trans, rot, yoshikawa, trans_ic, rot_ic = closed_form_indices(j_idx, xp, rcm)
-        scaled = length != 1.0 or not rcm
-        outputs = (tuple(r) + tuple(p_rcm) + tuple(p_ee) + tuple(j_rcm) + tuple(j_ee)
-                   + (tuple(j_idx) if scaled else ())
-                   + tuple(trans) + tuple(rot)
-                   + (yoshikawa if yoshikawa is not None else math.nan, trans_ic, rot_ic))
-        self.layout = _layout(ee_jacobian, scaled)
+        groups = _handle_groups(model, c, s, _TraceMath(trace), index_point, length,
+                                ee_jacobian, True, scaled, False)
+        self.program, self.source, self.layout, self.n_operations = _compile(
+            trace, f'{model.name} {index_point}', [x.name for x in q], groups, False)
         # Where the Jacobian of the indices is, and where the closed forms start.
         self.index_jacobian = self.layout['index_jacobian' if scaled else 'jacobian_rcm_world']
         self.closed_forms = self.layout['translational'][0]
         self.index_point, self.characteristic_length_m = index_point, length
         self.ee_jacobian = ee_jacobian
-        lines = trace.live_lines(outputs)
-        self.n_operations = len(lines)
-        body = '\n    '.join(lines)
-        ret = ', '.join(trace.text(v) for v in outputs)
-        self.source = (f'def program({", ".join(x.name for x in q)}):\n    {body}\n'
-                       f'    return ({ret},)\n')
-        namespace = dict(_FUNCTIONS, nan=math.nan, inf=math.inf)
-        exec(compile(self.source, f'<straight_line {model.name} {index_point}>', 'exec'),
-             namespace)
-        self.program = namespace['program']
 
     def __call__(self, q0, q1, q2, q3, q4, q5):
         return self.program(q0, q1, q2, q3, q4, q5)
 
 
+class BatchProgram:
+    """The same groups for a batch, as one generated numpy function of the joints' cosines
+    and sines (12 arrays (N,)): ``program(c0, ..., c5, s0, ..., s5)``.
+
+    Groups as :class:`ScalarProgram`'s, except: ``jacobian_rcm_world`` and
+    ``jacobian_ee_world`` only when kept; ``index_jacobian`` only for the EE point (its 6x6
+    singular values come from LAPACK); ``arrowhead`` (RCM point: h1, h3, d (4), b1[1:] (3),
+    b3 (4), see dexterity.rcm_gram_arrowhead) for the certified 6x6 extremes. Values that
+    the model makes constant come back as arrays too.
+    """
+
+    def __init__(self, model, index_point='rcm', characteristic_length_m=1.0,
+                 ee_jacobian=True, keep_jacobians=True):
+        rcm = index_point == 'rcm'
+        length = float(characteristic_length_m)
+        trace = _Trace()
+        c = tuple(trace.symbol(f'c{i}') for i in range(6))
+        s = tuple(trace.symbol(f's{i}') for i in range(6))
+        self.ee_jacobian = (ee_jacobian and keep_jacobians) or not rcm
+        groups = _handle_groups(model, c, s, _TraceMath(trace, arrays=True), index_point,
+                                length, self.ee_jacobian, keep_jacobians, not rcm, rcm)
+        self._program, self.source, self.layout, self.n_operations = _compile(
+            trace, f'{model.name} {index_point} batch', [x.name for x in c + s], groups,
+            True)
+        self.index_point, self.characteristic_length_m = index_point, length
+
+    def __call__(self, c, s):
+        out = self._program(*c, *s)
+        n = c[0].shape
+        return tuple(np.full(n, v) if isinstance(v, float) else v for v in out)
+
+    def group(self, out, name):
+        """The values of one group in an output of the program."""
+        a, b = self.layout[name]
+        return out[a:b]
+
+
 _CACHE = {}
+
+
+def _cached(kind, model, *options):
+    key = (kind, id(model)) + options
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] is not model:
+        hit = (model, kind(model, *options))
+        _CACHE[key] = hit
+    return hit[1]
 
 
 def scalar_program(model, index_point='rcm', characteristic_length_m=1.0, ee_jacobian=True):
@@ -283,10 +365,12 @@ def scalar_program(model, index_point='rcm', characteristic_length_m=1.0, ee_jac
 
     Models are frozen, so a model object always maps to the same program.
     """
-    key = (id(model), index_point, float(characteristic_length_m),
-           bool(ee_jacobian or index_point == 'ee'))
-    hit = _CACHE.get(key)
-    if hit is None or hit[0] is not model:
-        hit = (model, ScalarProgram(model, index_point, characteristic_length_m, ee_jacobian))
-        _CACHE[key] = hit
-    return hit[1]
+    return _cached(ScalarProgram, model, index_point, float(characteristic_length_m),
+                   bool(ee_jacobian or index_point == 'ee'))
+
+
+def batch_program(model, index_point='rcm', characteristic_length_m=1.0, ee_jacobian=True,
+                  keep_jacobians=True):
+    """The :class:`BatchProgram` of a model and options, generated once and cached."""
+    return _cached(BatchProgram, model, index_point, float(characteristic_length_m),
+                   bool(ee_jacobian), bool(keep_jacobians))

@@ -5,10 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics.dexterity import FLOAT_MATH, closed_form_indices
+from sinaflex_master_kinematics.dexterity import (ARRAY_MATH, FLOAT_MATH, closed_form_indices,
+                                                  rcm_gram_arrowhead)
 from sinaflex_master_kinematics.evaluation import evaluate
 from sinaflex_master_kinematics.jacobian import chain_entries, shift_entries
-from sinaflex_master_kinematics.straight_line import ScalarProgram, _Trace, scalar_program
+from sinaflex_master_kinematics.kinematics import joint_trig
+from sinaflex_master_kinematics.straight_line import (BatchProgram, ScalarProgram, _Trace,
+                                                      scalar_program)
 
 from kin_helpers import random_q
 
@@ -47,6 +50,39 @@ def test_program_equals_the_interpreted_formulas_bit_for_bit(model, rng, index_p
             got, want = np.array(out[a:b]), np.array(ref[name], dtype=float)
             # Exact: the same operations in the same order (NaN = "not defined" for both).
             np.testing.assert_array_equal(got, want, err_msg=name)
+
+
+@pytest.mark.parametrize('index_point,length,keep',
+                         [('rcm', 1.0, False), ('rcm', 0.2, True), ('ee', 1.0, False)])
+def test_batch_program_equals_the_interpreted_formulas_on_arrays(model, rng, index_point,
+                                                                 length, keep):
+    q = random_q(rng, 1000)
+    c, s = joint_trig(q)
+    program = BatchProgram(model, index_point, length, ee_jacobian=True, keep_jacobians=keep)
+    out = program(c, s)
+    r, p_rcm, p_ee, j_rcm = chain_entries(model, c, s)
+    j_ee = shift_entries(j_rcm, tuple(a - b for a, b in zip(p_ee, p_rcm)))
+    j_idx = j_rcm if index_point == 'rcm' else j_ee
+    j_idx = tuple(e / length for e in j_idx[:18]) + tuple(j_idx[18:])
+    trans, rot, yoshikawa, t_ic, r_ic = closed_form_indices(j_idx, ARRAY_MATH,
+                                                            index_point == 'rcm')
+    want = {'R_base_ee': r, 'p_base_rcm_m': p_rcm, 'p_base_ee_m': p_ee,
+            'translational': trans, 'rotational': rot,
+            'translational_inverse_condition': (t_ic,), 'rotational_inverse_condition': (r_ic,)}
+    if keep:
+        want.update(jacobian_rcm_world=j_rcm, jacobian_ee_world=j_ee)
+    if index_point == 'rcm':
+        want['yoshikawa'] = (yoshikawa,)
+        h1, h3, d, b1, b3 = rcm_gram_arrowhead(j_idx)
+        want['arrowhead'] = (h1, h3, *d, *b1[1:], *b3)
+    else:
+        want['index_jacobian'] = j_idx
+        want['jacobian_ee_world'] = j_ee
+    assert set(want) <= set(program.layout)
+    for name, values in want.items():
+        got = np.array(program.group(out, name))
+        ref = np.array([np.broadcast_to(v, (1000,)) for v in values])
+        np.testing.assert_array_equal(got, ref, err_msg=name)
 
 
 def test_the_program_is_shorter_than_the_formulas_it_replaces(model):
@@ -94,5 +130,5 @@ def test_tracing_folds_exact_identities_and_merges_repeats():
     assert -(-x) is x
     assert t.text(-0.5) == '(-0.5)'             # -0.5 ** t would parse as -(0.5 ** t)
     z = x * y + x * y
-    lines = t.live_lines([z])
-    assert lines == ['t0 = x * y', f'{z.name} = t0 + t0']
+    lines = t.live_lines([z])                   # dead code dropped
+    assert lines == [('t0', 'x * y', ['x', 'y']), (z.name, 't0 + t0', ['t0', 't0'])]
