@@ -21,6 +21,9 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'test'))
 from ros_harness import Harness, random_domain_id, start_process, stop_process  # noqa: E402
 
+from rclpy.serialization import deserialize_message  # noqa: E402
+from sinaflex_master_msgs.msg import Dexterity  # noqa: E402
+
 from sinaflex_master_kinematics.conversions import stamp_to_ns  # noqa: E402
 
 
@@ -41,7 +44,8 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
                           f'input_depth:={depth}'],
                          domain, os.path.join(tmp, 'node.log'))
     # The observer listens like a monitoring screen: the dexterity topic only.
-    obs = Harness(domain, outputs=('dexterity',))
+    # It stores the raw bytes and deserializes after the run: cheaper while the node runs.
+    obs = Harness(domain, outputs=('dexterity',), events_executor=True, raw_outputs=True)
     time.sleep(1.0)
     sim = start_process(['console_simulator', '--ros-args', '-p', f'rate_hz:={float(rate)}',
                          '-p', f'duration_s:={float(duration) + 1.0}', '-p',
@@ -51,6 +55,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
     for key in list(obs.received):
         obs.received[key].clear()
     c0, t0 = cpu_seconds(node.pid), time.monotonic()
+    c_sim0, c_obs0 = cpu_seconds(sim.pid), time.process_time()
     node_lat = []
     end = time.monotonic() + duration
     n_diag = 0
@@ -65,11 +70,14 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
         n_diag = len(diags)
     t_end = time.monotonic()
     cpu = (cpu_seconds(node.pid) - c0) / (t_end - t0) * 100
+    cpu_sim = (cpu_seconds(sim.pid) - c_sim0) / (t_end - t0) * 100
+    cpu_obs = (time.process_time() - c_obs0) / (t_end - t0) * 100
     sim.wait(timeout=30)
     obs.spin(1.5)                                   # the last diagnostics
     lat = []
     wall_minus_mono = time.time_ns() - time.monotonic() * 1e9
-    msgs = [(t, m) for h in ('left', 'right') for t, m in obs.received[(h, 'dexterity')]]
+    msgs = [(t, deserialize_message(m, Dexterity)) for h in ('left', 'right')
+            for t, m in obs.received[(h, 'dexterity')]]
     first = min(stamp_to_ns(m.header.stamp) for _, m in msgs)
     for t_rx, m in msgs:
         stamp = stamp_to_ns(m.header.stamp)
@@ -101,7 +109,8 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
               f" ({100 * (sent - received) / max(sent, 1):.2f} %); latency p50 "
               f"{out['p50']:.2f} ms, p99 {out['p99']:.2f} ms, max {out['max']:.1f} ms "
               f"({len(lat)} outputs); inside the node (stamp to publish) p99 {node_p99:.2f} ms "
-              f"(median of its 1-s windows); node CPU {cpu:.0f} %")
+              f"(median of its 1-s windows); CPU: node {cpu:.0f} %, simulator {cpu_sim:.0f} %, "
+              f"observer {cpu_obs:.0f} %")
     return out
 
 

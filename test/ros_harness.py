@@ -65,11 +65,16 @@ class Harness:
     """Driver publishers and output subscriptions for the given handles."""
 
     def __init__(self, domain_id, handles=('left', 'right'), reliable_inputs=True,
-                 outputs=tuple(OUTPUTS)):
+                 outputs=tuple(OUTPUTS), events_executor=False, raw_outputs=False):
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node('sinaflex_test_harness', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        if events_executor:
+            # Cheaper per message (the benchmark's observer: it shares the two cores).
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=self.context)
+        else:
+            self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         in_qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                             reliability=ReliabilityPolicy.RELIABLE if reliable_inputs
@@ -82,10 +87,11 @@ class Harness:
         for h in handles:
             for topic in outputs:
                 kind = OUTPUTS[topic]
+                # raw: the serialized bytes (deserialize_message later), cheaper on arrival.
                 self.node.create_subscription(
                     kind, f'{h}/{topic}',
                     lambda m, key=(h, topic): self.received[key].append((time.monotonic(), m)),
-                    out_qos)
+                    out_qos, raw=raw_outputs)
         self.node.create_subscription(DiagnosticArray, '/diagnostics',
                                       lambda m: self.received['diagnostics'].append(
                                           (time.monotonic(), m)), 10)

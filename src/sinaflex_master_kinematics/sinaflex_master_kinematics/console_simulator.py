@@ -15,8 +15,9 @@ import math
 import random
 import sys
 
+import rclpy
+
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -130,7 +131,11 @@ class ConsoleSimulator(Node):
             self.waiting = False
         t = (now - self.t0) * 1e-9
         if self.duration and t > self.duration:
-            raise SystemExit(0)
+            # Shut the context down rather than raise: the EventsExecutor logs an exception
+            # from a callback as FATAL, even a SystemExit(0).
+            self.timer.cancel()
+            rclpy.try_shutdown(context=self.context)
+            return
         self.tick += 1
         if self.nan_period and self.tick % max(1, int(self.nan_period * self.rate)) == 0:
             self.nan_left = self.nan_length
@@ -158,7 +163,13 @@ def main(args=None):
         # stderr, not the logger: after Ctrl-C the context (and /rosout) is gone.
         print(f'console_simulator: sent {node.sent} messages, dropped {node.dropped}',
               file=sys.stderr)
-    return run_node(argv, ConsoleSimulator, SingleThreadedExecutor, on_exit=summary)
+
+    def make_executor():
+        # Timers in C++: half the CPU of the SingleThreadedExecutor at 1 kHz (37 -> 19 %),
+        # which the node, sharing the machine, gets back.
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return run_node(argv, ConsoleSimulator, make_executor, on_exit=summary)
 
 
 if __name__ == '__main__':

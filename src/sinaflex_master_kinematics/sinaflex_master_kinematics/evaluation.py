@@ -43,8 +43,9 @@ def _evaluate_one(model, q, index_point, characteristic_length_m, ee_jacobian):
     formulas as the batch, traced once: straight_line.py)."""
     program = scalar_program(model, index_point, characteristic_length_m, ee_jacobian)
     out = program.program(*q.tolist())
-    # One array for everything, sliced into views: one numpy call instead of five.
-    flat = np.fromiter(out, float, len(out))
+    # One array for every matrix and vector, sliced into views: one numpy call instead of
+    # five (the closed forms, at the end, stay floats).
+    flat = np.fromiter(out, float, program.closed_forms)
     R, p_rcm, p_ee = flat[:9].reshape(3, 3), flat[9:12], flat[12:15]
     j_rcm = flat[15:51].reshape(6, 6)
     j_ee = flat[51:87].reshape(6, 6) if program.ee_jacobian else None
