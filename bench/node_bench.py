@@ -34,18 +34,24 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
+def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
+        best_effort_observer=False):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
     rt_args = ['--realtime-priority', str(rt)] if rt else []
-    node = start_process(['kinematics_node', '--executor', executor, *rt_args, '--ros-args',
+    nice_args = ['nice', '-n', str(nice)] if nice else []
+    node = start_process([*nice_args, 'kinematics_node', '--executor', executor, *rt_args,
+                          '--ros-args',
                           '-p',
                           f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0', '-p',
                           f'input_depth:={depth}'],
                          domain, os.path.join(tmp, 'node.log'))
     # The observer listens like a monitoring screen: the dexterity topic only.
     # It stores the raw bytes and deserializes after the run: cheaper while the node runs.
-    obs = Harness(domain, outputs=('dexterity',), events_executor=True, raw_outputs=True)
+    # A live display may subscribe best effort (the node's outputs stay reliable; the writer
+    # then sends that reader no heartbeats and keeps no resend state for it).
+    obs = Harness(domain, outputs=('dexterity',), events_executor=True, raw_outputs=True,
+                  reliable_outputs=not best_effort_observer)
     time.sleep(1.0)
     sim = start_process(['console_simulator', '--ros-args', '-p', f'rate_hz:={float(rate)}',
                          '-p', f'duration_s:={float(duration) + 1.0}', '-p',
@@ -101,7 +107,8 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0):
                p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat))
     if not quiet:
         print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}, depth {depth}"
-              f"{f', SCHED_FIFO {rt}' if rt else ''}: "
+              f"{f', SCHED_FIFO {rt}' if rt else ''}{f', nice {nice}' if nice else ''}, "
+              f"{'best-effort' if best_effort_observer else 'reliable'} observer: "
               f"sent {sent}, node "
               f"received {received}, published {published} outputs (the observer listens to "
               f"H/dexterity only; the node skips topics nobody subscribes to), drops "
@@ -123,16 +130,20 @@ def main():
     ap.add_argument('--depth', type=int, default=10, help="the node's input_depth")
     ap.add_argument('--realtime-priority', type=int, default=0, metavar='P',
                     help='run the node with SCHED_FIFO priority P (needs the right to)')
+    ap.add_argument('--nice', type=int, default=0, metavar='N',
+                    help='run the node under nice -n N (negative needs the right to)')
+    ap.add_argument('--best-effort-observer', action='store_true',
+                    help='the observer subscribes best effort (a live display may)')
     ap.add_argument('--find-max', action='store_true',
                     help='then search the highest rate without drops (10 s runs)')
     args = ap.parse_args()
-    run(args.rate, args.duration, args.executor, args.policy, depth=args.depth,
-        rt=args.realtime_priority)
+    opts = dict(depth=args.depth, rt=args.realtime_priority, nice=args.nice,
+                best_effort_observer=args.best_effort_observer)
+    run(args.rate, args.duration, args.executor, args.policy, **opts)
     if args.find_max:
         best = None
         for rate in (250, 500, 750, 1000, 1500, 2000, 3000):
-            r = run(rate, 10.0, args.executor, args.policy, depth=args.depth,
-                    rt=args.realtime_priority)
+            r = run(rate, 10.0, args.executor, args.policy, **opts)
             if r['drops'] > 0.001 * r['sent']:
                 break
             best = rate

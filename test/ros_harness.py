@@ -65,7 +65,8 @@ class Harness:
     """Driver publishers and output subscriptions for the given handles."""
 
     def __init__(self, domain_id, handles=('left', 'right'), reliable_inputs=True,
-                 outputs=tuple(OUTPUTS), events_executor=False, raw_outputs=False):
+                 outputs=tuple(OUTPUTS), events_executor=False, raw_outputs=False,
+                 reliable_outputs=True):
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node('sinaflex_test_harness', context=self.context)
@@ -79,7 +80,8 @@ class Harness:
         in_qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                             reliability=ReliabilityPolicy.RELIABLE if reliable_inputs
                             else ReliabilityPolicy.BEST_EFFORT)
-        out_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        out_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE
+                             if reliable_outputs else ReliabilityPolicy.BEST_EFFORT)
         self.pubs = {(h, s): self.node.create_publisher(JointState, f'{h}/{s}/joint_states',
                                                         in_qos)
                      for h in handles for s in ('motor', 'encoder')}

@@ -18,6 +18,7 @@ import zlib
 from typing import Dict, List, Optional
 
 import numpy as np
+from sinaflex_master_kinematics.joint_state_cdr import decode_joint_state
 
 MAGIC = b'\x89MCAP0\r\n'
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
@@ -28,7 +29,6 @@ JOINT_STATE_FIELDS = [('std_msgs/Header', 'header'), ('string[]', 'name'),
                       ('float64[]', 'effort')]
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
 _MSG_HEAD = struct.Struct('<HIQQ')   # channel id, sequence, log time, publish time
-_STAMP = struct.Struct('<iI')
 
 
 class BagError(Exception):
@@ -336,69 +336,6 @@ def is_exact_joint_state(schema: Schema) -> bool:
         return top_level_fields(schema.data.decode('utf-8')) == JOINT_STATE_FIELDS
     except UnicodeDecodeError:
         return False
-
-
-# --- the JointState CDR layout ------------------------------------------------------------
-
-def _align(o, n):
-    # CDR aligns relative to the payload after the 4-byte encapsulation header.
-    return 4 + ((o - 4 + n - 1) // n) * n
-
-
-def decode_joint_state(buf):
-    """One JointState CDR payload -> dict; ValueError if it is malformed.
-
-    Fields: sec, nanosec, frame_id, name (list), position, velocity, effort (float arrays),
-    and for the bulk decoder: ``offsets`` of the float arrays and ``content``, the byte ranges
-    that carry structure (lengths, counts, strings). Padding and any bytes after the last
-    field are not content: Fast DDS leaves them uninitialised (rclpy's serialize_message
-    output often ends with slack bytes), so they may differ between equal messages.
-    """
-    try:
-        if len(buf) < 8 or buf[0] != 0 or buf[1] not in (0, 1):
-            raise ValueError('not a CDR payload (bad encapsulation header)')
-        little = buf[1] == 1
-        e = '<' if little else '>'
-        content = [(0, 4)]
-        sec, nsec = struct.unpack_from(e + 'iI', buf, 4)
-        n = struct.unpack_from(e + 'I', buf, 12)[0]
-        if 16 + n > len(buf):
-            raise ValueError('frame_id runs past the end')
-        frame_id = bytes(buf[16:16 + n - 1]).decode('utf-8') if n else ''
-        content.append((12, 16 + n))
-        o = _align(16 + n, 4)
-        count = struct.unpack_from(e + 'I', buf, o)[0]
-        content.append((o, o + 4))
-        o += 4
-        if count > len(buf):
-            raise ValueError('name count larger than the message')
-        names = []
-        for _ in range(count):
-            o = _align(o, 4)
-            k = struct.unpack_from(e + 'I', buf, o)[0]
-            if o + 4 + k > len(buf) or k == 0:
-                raise ValueError('joint name runs past the end')
-            names.append(bytes(buf[o + 4:o + 3 + k]).decode('utf-8'))
-            content.append((o, o + 4 + k))
-            o += 4 + k
-        arrays, offsets = [], []
-        for _ in range(3):
-            o = _align(o, 4)
-            k = struct.unpack_from(e + 'I', buf, o)[0]
-            content.append((o, o + 4))
-            o += 4
-            if k:
-                o = _align(o, 8)
-            if o + 8 * k > len(buf):
-                raise ValueError('float array runs past the end')
-            offsets.append((o, k))
-            arrays.append(np.frombuffer(buf, dtype=e + 'f8', count=k, offset=o).copy())
-            o += 8 * k
-    except (struct.error, UnicodeDecodeError) as exc:
-        raise ValueError(f'malformed JointState: {exc}') from None
-    return {'sec': sec, 'nanosec': nsec, 'frame_id': frame_id, 'name': names,
-            'position': arrays[0], 'velocity': arrays[1], 'effort': arrays[2],
-            'offsets': offsets, 'content': content, 'little_endian': little}
 
 
 @dataclass

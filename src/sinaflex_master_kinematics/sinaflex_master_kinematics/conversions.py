@@ -3,6 +3,9 @@
 Data flows one way: JointState -> (stamp, names, positions) -> core -> HandleState -> msgs.
 """
 
+from functools import lru_cache
+import struct
+
 import numpy as np
 
 from builtin_interfaces.msg import Time
@@ -139,6 +142,46 @@ def dexterity(header: Header, handle: str, state: HandleState, near_singular: bo
     msg.near_singular = bool(near_singular)
     msg.within_limits = bool(within_limits)
     return msg
+
+
+class DexterityEncoder:
+    """sinaflex_master_msgs/Dexterity of one handle and frame, serialized by hand.
+
+    CDR, little-endian, as rosidl lays it out: the stamp, then the frame id and the handle
+    name (both fixed here, so their bytes are prepared once), the four float64 (aligned to 8
+    bytes) and the two bools. One struct.pack (~1 us) where building the message object and
+    letting rclpy convert and serialize it costs ~15 us, 4,000 times a second at 1 kHz per
+    stream. Tests check the bytes against rclpy's serialize_message; the publisher takes them
+    as they are (Publisher.publish(bytes)).
+    """
+
+    def __init__(self, frame_id: str, handle: str):
+        middle = b''
+        offset = 8                       # in the payload, after the 4-byte encapsulation
+        for text, align_after in ((frame_id, 4), (handle, 8)):
+            raw = text.encode('utf-8') + b'\0'
+            middle += struct.pack('<I', len(raw)) + raw
+            offset += 4 + len(raw)
+            pad = -offset % align_after
+            middle += b'\0' * pad
+            offset += pad
+        self._struct = struct.Struct(f'<4siI{len(middle)}s4d??')
+        self._middle = middle
+
+    def encode(self, stamp_ns: int, manipulability: float, translational: float,
+               rotational: float, sigma_min: float, near_singular: bool,
+               within_limits: bool) -> bytes:
+        """The serialized message (stamp [ns]; indices as in Dexterity.msg)."""
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        return self._struct.pack(b'\x00\x01\x00\x00', sec, nanosec, self._middle,
+                                 manipulability, translational, rotational, sigma_min,
+                                 near_singular, within_limits)
+
+
+@lru_cache(maxsize=16)
+def dexterity_encoder(frame_id: str, handle: str) -> DexterityEncoder:
+    """The (cached) :class:`DexterityEncoder` of a frame and handle."""
+    return DexterityEncoder(frame_id, handle)
 
 
 def gripper_joint_state(header: Header, handle: str, gripper_rad: float) -> JointState:

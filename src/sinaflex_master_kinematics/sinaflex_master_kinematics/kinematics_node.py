@@ -38,6 +38,7 @@ from . import conversions
 from .spinning import run_node
 from .evaluation import evaluate
 from .geometry import GeometryError, load_geometry
+from .joint_state_cdr import JointStateReader
 from .kinematics import HandleModel, link_points, quaternion_from_rotation
 from .pairing import (NOTE_REASONS, OUT_OF_LIMITS, POLICIES, REJECTION_REASONS, STAMP_RESET,
                       HandlePairer, PairedSample, Rejection, validate_sample)
@@ -74,6 +75,7 @@ class HandleChannel:
         self.latency_ns = deque(maxlen=20000)
         self.last_out_of_limits = False
         self.rate_window = (time.monotonic(), Counter(), 0)
+        self.readers = {'motor': JointStateReader(), 'encoder': JointStateReader()}
         self.publishers = {}
         self.listening = {}         # publisher key -> has subscribers (refreshed <= 50 ms)
 
@@ -110,10 +112,12 @@ class KinematicsNode(Node):
                                             int(round(p['stamp_reset_s'] * 1e9))))
             topic = p['topic_prefix_format'].format(handle=h)
             for stream in ('motor', 'encoder'):
+                # raw: the CDR bytes, read by a per-stream JointStateReader (~1 us) instead
+                # of rclpy building a JointState object (~20 us) for every message.
                 self.create_subscription(
                     JointState, f'{topic}/{stream}/joint_states',
-                    lambda msg, ch=ch, stream=stream: self._on_joint_state(ch, stream, msg),
-                    in_qos)
+                    lambda buf, ch=ch, stream=stream: self._on_joint_state(ch, stream, buf),
+                    in_qos, raw=True)
             ch.publishers = {
                 'cp': self.create_publisher(PoseStamped, f'{topic}/measured_cp', out_qos),
                 'rcm_cp': self.create_publisher(PoseStamped, f'{topic}/rcm/measured_cp',
@@ -258,11 +262,11 @@ class KinematicsNode(Node):
                                    f'{ch.rejected[rejection.reason]} so far): '
                                    f'{rejection.detail}')
 
-    def _on_joint_state(self, ch, stream, msg):
+    def _on_joint_state(self, ch, stream, payload: bytes):
         ch.received[stream] += 1
         ch.last_input_monotonic[stream] = time.monotonic()
         try:
-            stamp, names, positions = conversions.joint_state_values(msg)
+            stamp, names, positions = ch.readers[stream].read(payload)
             sample = validate_sample(self.geometry, stream, stamp, names, positions)
         except (TypeError, ValueError) as exc:   # malformed beyond the documented reasons
             self._reject(ch, stream, Rejection('malformed', str(exc)))
@@ -306,9 +310,9 @@ class KinematicsNode(Node):
         within = bool(state.within_limits) and g_lo <= paired.gripper_rad <= g_hi
         idx = state.indices
         # Finite joints give finite poses and Jacobians (only trig and products); this guard
-        # catches what should be impossible, cheaply, before anything is published.
-        if not (np.isfinite(state.jacobian_rcm_world).all()
-                and np.isfinite(state.p_base_ee_m).all()
+        # catches what should be impossible, cheaply, before anything is published (a NaN
+        # or inf anywhere makes the sum non-finite).
+        if not (math.isfinite(state.jacobian_rcm_world.sum() + state.p_base_ee_m.sum())
                 and math.isfinite(idx.manipulability) and math.isfinite(idx.sigma_min)):
             self._reject(ch, 'output', Rejection('non_finite_output', 'kinematics gave a '
                                                  'non-finite value; not published'))
@@ -329,9 +333,28 @@ class KinematicsNode(Node):
         elif ch.near_singular and value > self.p['singularity_leave_threshold']:
             ch.near_singular = False
             self.get_logger().info(f'{ch.name}: left the singularity region ({value:.3f})')
-        header = conversions.make_header(paired.stamp_ns, self.p['base_frame'])
         # Serialising costs ~20 us a message: skip topics that nobody listens to (the
         # subscriber counts are refreshed with the staleness check, every <= 50 ms).
+        if listening['dexterity']:
+            # The live topic, 4,000 times a second at 1 kHz per stream: serialized by hand.
+            pubs['dexterity'].publish(conversions.dexterity_encoder(
+                self.p['base_frame'], ch.name).encode(
+                paired.stamp_ns, float(idx.manipulability),
+                float(idx.translational_inverse_condition),
+                float(idx.rotational_inverse_condition), float(idx.sigma_min),
+                ch.near_singular, within))
+        if listening['cp'] or listening['rcm_cp'] or want_kinematics or listening['jacobian'] \
+                or listening['gripper']:
+            self._publish_messages(ch, paired, state, within, want_kinematics)
+        ch.published += 1
+        ch.last_state = state
+        ch.last_stamp_ns = paired.stamp_ns
+        ch.latency_ns.append(time.time_ns() - paired.stamp_ns)
+
+    def _publish_messages(self, ch, paired, state, within, want_kinematics):
+        """The outputs other than H/dexterity, as message objects (those with subscribers)."""
+        pubs, listening = ch.publishers, ch.listening
+        header = conversions.make_header(paired.stamp_ns, self.p['base_frame'])
         if listening['cp'] or listening['rcm_cp'] or want_kinematics:
             quat = quaternion_from_rotation(state.R_base_ee)
         if listening['cp']:
@@ -347,16 +370,9 @@ class KinematicsNode(Node):
                                                 ch.near_singular, quat)
             kin.within_limits = within
             pubs['kinematics'].publish(kin)
-        if listening['dexterity']:
-            pubs['dexterity'].publish(conversions.dexterity(header, ch.name, state,
-                                                            ch.near_singular, within))
         if listening['gripper']:
             pubs['gripper'].publish(conversions.gripper_joint_state(header, ch.name,
                                                                     paired.gripper_rad))
-        ch.published += 1
-        ch.last_state = state
-        ch.last_stamp_ns = paired.stamp_ns
-        ch.latency_ns.append(time.time_ns() - paired.stamp_ns)
 
     def _publish_markers(self):
         markers = MarkerArray()

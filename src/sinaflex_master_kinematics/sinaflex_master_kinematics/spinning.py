@@ -5,18 +5,23 @@ import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.task import Future
 
 
 def spin_until_shutdown(executor, period_s: float = 0.1):
     """Spin with ``spin_once`` until the context shuts down (Ctrl-C, SIGTERM, shutdown()).
 
-    ``spin_once`` in a loop rather than ``spin()``: the EventsExecutor's ``spin()`` hangs with
-    the rclpy 7.1.6 wheels. A callback cut off by Ctrl-C (the context is gone) is a shutdown,
-    not a failure; anything raised while the context lives is a real error and propagates.
+    Spins in slices of ``period_s`` rather than with ``spin()``, whose EventsExecutor version
+    hangs with the rclpy 7.1.6 wheels; each slice is ``spin_until_future_complete`` on a
+    future that never completes, which stays in the executor's loop for the whole slice
+    (``spin_once`` returns to Python after every event: ~5 us a message more at 4 kHz).
+    A callback cut off by Ctrl-C (the context is gone) is a shutdown, not a failure; anything
+    raised while the context lives is a real error and propagates.
     """
+    never = Future()
     while rclpy.ok():
         try:
-            executor.spin_once(timeout_sec=period_s)
+            executor.spin_until_future_complete(never, timeout_sec=period_s)
         except Exception:  # noqa: BLE001
             if rclpy.ok():
                 raise

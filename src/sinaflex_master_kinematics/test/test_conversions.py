@@ -56,6 +56,28 @@ def test_handle_kinematics_message(state, model):
         state.indices.translational_inverse_condition)
 
 
+@pytest.mark.parametrize('frame,handle', [('console_base', 'left'), ('b', 'right'),
+                                          ('a_longer_frame_id', 'x')])
+def test_dexterity_encoder_equals_rclpy_serialization(state, frame, handle):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sinaflex_master_msgs.msg import Dexterity
+    stamp = 1_797_269_809_065_123_456
+    for near, within in ((False, True), (True, False)):
+        header = Header(frame_id=frame, stamp=conversions.ns_to_stamp(stamp))
+        msg = conversions.dexterity(header, handle, state, near, within)
+        idx = state.indices
+        raw = conversions.dexterity_encoder(frame, handle).encode(
+            stamp, float(idx.manipulability), float(idx.translational_inverse_condition),
+            float(idx.rotational_inverse_condition), float(idx.sigma_min), near, within)
+        want = serialize_message(msg)
+        # Fast DDS leaves alignment padding uninitialised (ours is zeros) and may pad the
+        # end; every other byte is the same.
+        assert 0 <= len(want) - len(raw) < 4
+        differ = [i for i in range(len(raw)) if raw[i] != want[i]]
+        assert len(differ) <= 10 and all(raw[i] == 0 for i in differ)
+        assert deserialize_message(raw, Dexterity) == msg
+
+
 def test_markers_and_diagnostics(state, model):
     header = Header(frame_id='console_base')
     pts = link_points(model, state.q)

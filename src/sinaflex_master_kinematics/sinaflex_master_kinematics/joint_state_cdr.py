@@ -1,0 +1,118 @@
+"""sensor_msgs/JointState in its CDR encoding (pure: struct and numpy; no rclpy).
+
+One decoder for the two readers of raw JointStates: the node's raw subscriptions (a driver
+sends the same names and layout every time, so after the first message only the stamp and
+the positions are read) and the bag replay (bag_io, which also reads whole blocks at once).
+"""
+
+import struct
+
+import numpy as np
+
+_STAMP = struct.Struct('<iI')
+
+
+def _align(o, n):
+    # CDR aligns relative to the payload after the 4-byte encapsulation header.
+    return 4 + ((o - 4 + n - 1) // n) * n
+
+
+def decode_joint_state(buf):
+    """One JointState CDR payload -> dict; ValueError if it is malformed.
+
+    Fields: sec, nanosec, frame_id, name (list), position, velocity, effort (float arrays),
+    and for the bulk decoder: ``offsets`` of the float arrays and ``content``, the byte ranges
+    that carry structure (lengths, counts, strings). Padding and any bytes after the last
+    field are not content: Fast DDS leaves them uninitialised (rclpy's serialize_message
+    output often ends with slack bytes), so they may differ between equal messages.
+    """
+    try:
+        if len(buf) < 8 or buf[0] != 0 or buf[1] not in (0, 1):
+            raise ValueError('not a CDR payload (bad encapsulation header)')
+        little = buf[1] == 1
+        e = '<' if little else '>'
+        content = [(0, 4)]
+        sec, nsec = struct.unpack_from(e + 'iI', buf, 4)
+        n = struct.unpack_from(e + 'I', buf, 12)[0]
+        if 16 + n > len(buf):
+            raise ValueError('frame_id runs past the end')
+        frame_id = bytes(buf[16:16 + n - 1]).decode('utf-8') if n else ''
+        content.append((12, 16 + n))
+        o = _align(16 + n, 4)
+        count = struct.unpack_from(e + 'I', buf, o)[0]
+        content.append((o, o + 4))
+        o += 4
+        if count > len(buf):
+            raise ValueError('name count larger than the message')
+        names = []
+        for _ in range(count):
+            o = _align(o, 4)
+            k = struct.unpack_from(e + 'I', buf, o)[0]
+            if o + 4 + k > len(buf) or k == 0:
+                raise ValueError('joint name runs past the end')
+            names.append(bytes(buf[o + 4:o + 3 + k]).decode('utf-8'))
+            content.append((o, o + 4 + k))
+            o += 4 + k
+        arrays, offsets = [], []
+        for _ in range(3):
+            o = _align(o, 4)
+            k = struct.unpack_from(e + 'I', buf, o)[0]
+            content.append((o, o + 4))
+            o += 4
+            if k:
+                o = _align(o, 8)
+            if o + 8 * k > len(buf):
+                raise ValueError('float array runs past the end')
+            offsets.append((o, k))
+            arrays.append(np.frombuffer(buf, dtype=e + 'f8', count=k, offset=o).copy())
+            o += 8 * k
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise ValueError(f'malformed JointState: {exc}') from None
+    return {'sec': sec, 'nanosec': nsec, 'frame_id': frame_id, 'name': names,
+            'position': arrays[0], 'velocity': arrays[1], 'effort': arrays[2],
+            'offsets': offsets, 'content': content, 'little_endian': little}
+
+
+class JointStateReader:
+    """Reads one stream's raw JointState payloads into (stamp [ns], names, positions).
+
+    The first payload, and any whose structure differs from the last one's, is decoded in
+    full (:func:`decode_joint_state`); a payload of the same length whose structural bytes
+    (lengths, counts, frame id, names; not padding) equal the template's shares its names,
+    and only its stamp and positions are read: ~1 us instead of rclpy's ~20 us to build a
+    JointState object. Raises ValueError for a malformed payload.
+    """
+
+    def __init__(self):
+        self._template = None
+
+    def read(self, buf):
+        """(stamp_ns, names (tuple), positions (list of float)) of one payload."""
+        t = self._template
+        if t is not None and len(buf) == t[0]:
+            for a, b, ref in t[1]:
+                if buf[a:b] != ref:
+                    break
+            else:
+                sec, nsec = _STAMP.unpack_from(buf, 4)
+                return sec * 1_000_000_000 + nsec, t[2], list(t[3].unpack_from(buf, t[4]))
+        d = decode_joint_state(buf)
+        names = tuple(d['name'])
+        if d['little_endian']:
+            offset, count = d['offsets'][0]
+            content = [(a, b, bytes(buf[a:b])) for a, b in _merged(d['content'])]
+            self._template = (len(buf), content, names, struct.Struct(f'<{count}d'), offset)
+        else:
+            self._template = None
+        return d['sec'] * 1_000_000_000 + d['nanosec'], names, d['position'].tolist()
+
+
+def _merged(ranges):
+    """Adjacent byte ranges joined (fewer comparisons per message)."""
+    out = []
+    for a, b in sorted(ranges):
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out

@@ -1,0 +1,70 @@
+"""Raw JointState payloads: the per-stream reader against rclpy's own (de)serializer."""
+
+import math
+
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+
+from sinaflex_master_kinematics.conversions import joint_state_values, make_joint_state
+from sinaflex_master_kinematics.joint_state_cdr import JointStateReader, decode_joint_state
+
+
+def payload(stamp_ns, names, positions, frame_id='', velocity=()):
+    msg = make_joint_state(stamp_ns, names, positions, frame_id)
+    msg.velocity = [float(v) for v in velocity]
+    return serialize_message(msg), msg
+
+
+def test_reader_equals_the_message_values_over_a_stream(rng):
+    reader = JointStateReader()
+    names = ['theta2', 'theta1', 'theta3', 'extra_joint']
+    for i in range(300):
+        values = rng.normal(size=4).tolist()
+        raw, msg = payload(1_797_000_000_000_000_000 + 1_000_000 * i, names, values, 'base')
+        stamp, got_names, got = reader.read(raw)
+        want = joint_state_values(msg)
+        assert (stamp, list(got_names), got) == want
+
+
+def test_a_change_of_names_or_layout_is_decoded_afresh():
+    reader = JointStateReader()
+    first = reader.read(payload(5, ['yaw', 'pitch', 'roll'], [1.0, 2.0, 3.0])[0])
+    # Same length, other names: the template must not be reused.
+    other = reader.read(payload(6, ['yaw', 'pitch', 'rolx'], [1.0, 2.0, 3.0])[0])
+    assert first[1] == ('yaw', 'pitch', 'roll') and other[1] == ('yaw', 'pitch', 'rolx')
+    # Velocity added: another layout.
+    third = reader.read(payload(7, ['yaw', 'pitch', 'roll'], [4.0, 5.0, 6.0],
+                                velocity=[0.1, 0.2, 0.3])[0])
+    assert third == (7, ('yaw', 'pitch', 'roll'), [4.0, 5.0, 6.0])
+    # And back to the first layout.
+    assert reader.read(payload(8, ['yaw', 'pitch', 'roll'], [7.0, 8.0, 9.0])[0])[2] == \
+        [7.0, 8.0, 9.0]
+
+
+def test_non_finite_values_and_mismatched_lengths_pass_through_for_validation():
+    reader = JointStateReader()
+    stamp, names, pos = reader.read(payload(9, ['a', 'b'], [math.nan, math.inf])[0])
+    assert math.isnan(pos[0]) and math.isinf(pos[1])
+    raw, _ = payload(10, ['a', 'b'], [1.0])       # 2 names, 1 position: validation's job
+    assert reader.read(raw)[1:] == (('a', 'b'), [1.0])
+
+
+@pytest.mark.parametrize('cut', [3, 10, 17, 30])
+def test_truncated_or_foreign_payloads_raise_value_error(cut):
+    raw, _ = payload(11, ['theta1', 'theta2', 'theta3'], [0.1, 0.2, 0.3])
+    reader = JointStateReader()
+    reader.read(raw)
+    with pytest.raises(ValueError):
+        reader.read(raw[:cut])
+    with pytest.raises(ValueError):
+        decode_joint_state(b'\x07\x07' + raw[2:])
+
+
+def test_decoder_agrees_with_the_message_on_every_field(rng):
+    names = ['j%d' % k for k in range(5)]
+    raw, msg = payload(12_345, names, rng.normal(size=5).tolist(), 'frame_x', velocity=[0.5])
+    d = decode_joint_state(raw)
+    assert d['frame_id'] == 'frame_x' and d['name'] == names
+    assert np.array_equal(d['position'], msg.position)
+    assert np.array_equal(d['velocity'], msg.velocity) and d['effort'].size == 0
