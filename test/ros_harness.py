@@ -16,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
 from std_msgs.msg import Float64MultiArray
@@ -85,6 +86,7 @@ class Harness:
         self.pubs = {(h, s): self.node.create_publisher(JointState, f'{h}/{s}/joint_states',
                                                         in_qos)
                      for h in handles for s in ('motor', 'encoder')}
+        self._never = Future()
         self.received = collections.defaultdict(list)
         for h in handles:
             for topic in outputs:
@@ -103,10 +105,11 @@ class Harness:
         self.pubs[(handle, stream)].publish(make_joint_state(stamp_ns, names, positions))
 
     def spin(self, seconds):
-        """Process callbacks for a while."""
+        """Process callbacks for a while (in the executor's loop, not one event at a time)."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
+            self.executor.spin_until_future_complete(self._never,
+                                                     timeout_sec=max(end - time.monotonic(), 0))
 
     def spin_until(self, predicate, timeout=10.0):
         """Spin until predicate() is true; returns whether it became true."""
