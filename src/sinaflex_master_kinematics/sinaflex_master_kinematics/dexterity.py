@@ -492,21 +492,16 @@ def indices_of_one(closed, jacobian, characteristic_length_m=1.0) -> DexterityIn
     One LAPACK call for the 6x6 extremes: on one matrix it beats the arrowhead solver's Python
     float steps. (gram_singular_values without its array wrappers: they cost ~2 us at 1 kHz.)
     """
-    trans, rot, yoshikawa, trans_ic, rot_ic = closed
+    _, _, yoshikawa, trans_ic, rot_ic = closed
     eig = _eigvalsh_one(np.dot(jacobian, jacobian.T)).tolist()
     smax, smin = math.sqrt(max(eig[-1], 0.0)), math.sqrt(max(eig[0], 0.0))
     if yoshikawa is None:
         yoshikawa = math.sqrt(math.prod(max(e, 0.0) for e in eig))
-    return DexterityIndices(
-        sigma_min=smin,
-        sigma_max=smax,
-        condition_number=FLOAT_MATH.ratio(smax, smin, math.inf),
-        manipulability=FLOAT_MATH.ratio(smin, smax, 0.0),
-        yoshikawa=yoshikawa,
-        translational_inverse_condition=trans_ic,
-        rotational_inverse_condition=rot_ic,
-        characteristic_length_m=float(characteristic_length_m),
-    )
+    # Positional, in field order (keywords cost ~0.5 us on the 1 kHz path): sigma_min,
+    # sigma_max, condition_number, manipulability, yoshikawa, the two block conditions.
+    return DexterityIndices(smin, smax, FLOAT_MATH.ratio(smax, smin, math.inf),
+                            FLOAT_MATH.ratio(smin, smax, 0.0), yoshikawa, trans_ic, rot_ic,
+                            float(characteristic_length_m))
 
 
 def dexterity_indices(jacobian, characteristic_length_m: float = 1.0) -> DexterityIndices:
