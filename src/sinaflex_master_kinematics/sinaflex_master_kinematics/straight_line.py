@@ -25,6 +25,12 @@ from .jacobian import chain_entries, shift_entries
 _COMMUTATIVE = frozenset('+*')
 
 
+def _operator(op, reflected=False):
+    if reflected:
+        return lambda self, other: self.trace.binary(op, other, self)
+    return lambda self, other: self.trace.binary(op, self, other)
+
+
 class _Sym:
     """A value in a trace: the name of the local variable that will hold it."""
 
@@ -33,50 +39,18 @@ class _Sym:
     def __init__(self, name, trace):
         self.name, self.trace = name, trace
 
-    def __add__(self, o):
-        return self.trace.binary('+', self, o)
-
-    def __radd__(self, o):
-        return self.trace.binary('+', o, self)
-
-    def __sub__(self, o):
-        return self.trace.binary('-', self, o)
-
-    def __rsub__(self, o):
-        return self.trace.binary('-', o, self)
-
-    def __mul__(self, o):
-        return self.trace.binary('*', self, o)
-
-    def __rmul__(self, o):
-        return self.trace.binary('*', o, self)
-
-    def __truediv__(self, o):
-        return self.trace.binary('/', self, o)
-
-    def __rtruediv__(self, o):
-        return self.trace.binary('/', o, self)
-
-    def __pow__(self, o):
-        return self.trace.binary('**', self, o)
+    __add__, __radd__ = _operator('+'), _operator('+', True)
+    __sub__, __rsub__ = _operator('-'), _operator('-', True)
+    __mul__, __rmul__ = _operator('*'), _operator('*', True)
+    __truediv__, __rtruediv__ = _operator('/'), _operator('/', True)
+    __pow__ = _operator('**')
+    __gt__, __lt__, __ge__, __le__ = (_operator(op) for op in ('>', '<', '>=', '<='))
 
     def __neg__(self):
         return self.trace.negate(self)
 
     def __abs__(self):
         return self.trace.call('abs', self)
-
-    def __gt__(self, o):
-        return self.trace.binary('>', self, o)
-
-    def __lt__(self, o):
-        return self.trace.binary('<', self, o)
-
-    def __ge__(self, o):
-        return self.trace.binary('>=', self, o)
-
-    def __le__(self, o):
-        return self.trace.binary('<=', self, o)
 
     def __bool__(self):
         raise TypeError('a traced formula branches on a value; give it an xp function')
