@@ -189,6 +189,28 @@ def test_fuzzed_joint_states_leave_the_node_alive_and_publishing(system):
     assert h.spin_until(lambda: len(h.received[('left', 'kinematics')]) > n_before, 5)
 
 
+def test_corrupt_payloads_are_rejected_as_malformed(system):
+    """The node reads raw CDR bytes itself: garbage on the wire is its parser's to refuse."""
+    from rclpy.serialization import serialize_message
+    from sinaflex_master_kinematics.conversions import make_joint_state
+    h, proc, _ = system
+    handle = 'left'
+    rng = np.random.default_rng(7)
+    good = serialize_message(make_joint_state(time.time_ns(), MOTOR, [0.1, 0.2, 0.3]))
+    corrupt = [b'', b'\x00', b'\x07\x07\x00\x00' + good[4:], good[:9], good[:20],
+               good[:-9]] + [rng.bytes(int(n)) for n in rng.integers(1, 120, 40)]
+    h.spin_until(lambda: h.latest_diagnostics(handle) is not None, 5)
+    before = int(h.latest_diagnostics(handle)[2]['rejected_malformed'])
+    for raw in corrupt:
+        h.pubs[(handle, 'motor')].publish(raw)
+    assert h.spin_until(lambda: int(h.latest_diagnostics(handle)[2]['rejected_malformed'])
+                        >= before + 6, 5), h.latest_diagnostics(handle)
+    assert proc.poll() is None
+    n_before = len(h.received[(handle, 'kinematics')])
+    _send_pair(h, handle, time.time_ns() + 30_000_000_000, [0.1, 0.2, 0.3, 0.1, 0.2, 0.3])
+    assert h.spin_until(lambda: len(h.received[(handle, 'kinematics')]) > n_before, 5)
+
+
 def test_a_silenced_driver_turns_its_handle_stale_within_the_deadline(system):
     h, _, _ = system
     # Keep both handles fed, then silence the left encoder only.
