@@ -70,6 +70,26 @@ def _eigvalsh_one(symmetric):
     return np.linalg.eigvalsh(symmetric)
 
 
+def positional_constructor(cls):
+    """A constructor of the frozen dataclass ``cls`` from all its fields, in order.
+
+    The same instance as ``cls(*values)`` (no __post_init__ here), built the way pickle and
+    copy restore one: a bare object whose __dict__ is filled. The generated __init__ of a
+    frozen dataclass pays an ``object.__setattr__`` per field, ~1 us for 8 fields, which the
+    1 kHz path pays twice per sample.
+    """
+    names = tuple(cls.__dataclass_fields__)
+    new = object.__new__
+
+    def make(*values):
+        if len(values) != len(names):
+            raise TypeError(f'{cls.__name__} needs {len(names)} values, got {len(values)}')
+        obj = new(cls)
+        obj.__dict__.update(zip(names, values))
+        return obj
+    return make
+
+
 @dataclass(frozen=True)
 class DexterityIndices:
     """Indices of one Jacobian or a batch (every field has the batch's leading shape)."""
@@ -82,6 +102,9 @@ class DexterityIndices:
     translational_inverse_condition: np.ndarray
     rotational_inverse_condition: np.ndarray
     characteristic_length_m: float = 1.0
+
+
+_make_indices = positional_constructor(DexterityIndices)
 
 
 def singular_values(matrix) -> np.ndarray:
@@ -497,9 +520,9 @@ def indices_of_one(closed, jacobian, characteristic_length_m=1.0) -> DexterityIn
     smax, smin = math.sqrt(max(eig[-1], 0.0)), math.sqrt(max(eig[0], 0.0))
     if yoshikawa is None:
         yoshikawa = math.sqrt(math.prod(max(e, 0.0) for e in eig))
-    # Positional, in field order (keywords cost ~0.5 us on the 1 kHz path): sigma_min,
-    # sigma_max, condition_number, manipulability, yoshikawa, the two block conditions.
-    return DexterityIndices(smin, smax, FLOAT_MATH.ratio(smax, smin, math.inf),
+    # In field order: sigma_min, sigma_max, condition_number, manipulability, yoshikawa, the
+    # two block conditions, the length.
+    return _make_indices(smin, smax, FLOAT_MATH.ratio(smax, smin, math.inf),
                             FLOAT_MATH.ratio(smin, smax, 0.0), yoshikawa, trans_ic, rot_ic,
                             float(characteristic_length_m))
 

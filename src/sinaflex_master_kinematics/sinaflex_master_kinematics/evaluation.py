@@ -12,7 +12,8 @@ from typing import Callable, Optional
 import numpy as np
 
 from .dexterity import (DexterityIndices, check_characteristic_length, indices_of_one,
-                        lapack_indices_of_batch, rcm_indices_of_batch, scale_linear_rows)
+                        lapack_indices_of_batch, positional_constructor, rcm_indices_of_batch,
+                        scale_linear_rows)
 from .jacobian import rcm_jacobian_entries
 from .kinematics import (HandleModel, as_joint_array, assemble, interference_free,
                          joint_trig, within_limits)
@@ -36,6 +37,9 @@ class HandleState:
     index_point: str                # 'rcm' (the paper's) or 'ee'
     within_limits: np.ndarray       # (...,) bool
     interference_free: np.ndarray   # (...,) bool
+
+
+_make_state = positional_constructor(HandleState)
 
 
 def _evaluate_one(model, q, index_point, characteristic_length_m, ee_jacobian):
@@ -122,7 +126,7 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     if q.ndim == 1:
         R, p_rcm, p_ee, j_rcm, j_ee, idx = _evaluate_one(model, q, index_point,
                                                          characteristic_length_m, ee_jacobian)
-        return HandleState(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
+        return _make_state(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
                            bool(within_limits(geometry, q)),
                            bool(interference_free(geometry, q)))
     n = q.shape[0]

@@ -121,3 +121,20 @@ def test_gimbal_lock_and_folded_arm_are_singular(model):
     st = evaluate(model, q)
     assert st.indices.translational_inverse_condition < 1e-7
     assert not st.interference_free
+
+
+def test_positional_constructor_builds_the_same_frozen_instance():
+    import dataclasses
+    from sinaflex_master_kinematics.dexterity import DexterityIndices, positional_constructor
+    from sinaflex_master_kinematics.evaluation import HandleState
+    values = (0.1, 2.0, 20.0, 0.05, 0.3, 0.4, 0.5, 1.0)
+    make = positional_constructor(DexterityIndices)
+    fast, slow = make(*values), DexterityIndices(*values)
+    assert fast == slow and type(fast) is DexterityIndices and repr(fast) == repr(slow)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.sigma_min = 1.0
+    with pytest.raises(TypeError, match='needs 8 values'):
+        make(*values[:-1])
+    # The shortcut skips __init__: it is only right while neither class has a __post_init__.
+    for cls in (DexterityIndices, HandleState):
+        assert not hasattr(cls, '__post_init__'), cls
