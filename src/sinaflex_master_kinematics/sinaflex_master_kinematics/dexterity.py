@@ -523,8 +523,8 @@ def indices_of_one(closed, jacobian, characteristic_length_m=1.0) -> DexterityIn
     # In field order: sigma_min, sigma_max, condition_number, manipulability, yoshikawa, the
     # two block conditions, the length.
     return _make_indices(smin, smax, FLOAT_MATH.ratio(smax, smin, math.inf),
-                            FLOAT_MATH.ratio(smin, smax, 0.0), yoshikawa, trans_ic, rot_ic,
-                            float(characteristic_length_m))
+                         FLOAT_MATH.ratio(smin, smax, 0.0), yoshikawa, trans_ic, rot_ic,
+                         float(characteristic_length_m))
 
 
 def dexterity_indices(jacobian, characteristic_length_m: float = 1.0) -> DexterityIndices:
