@@ -16,6 +16,7 @@ IEEE arithmetic does not notice, so the result equals the interpreted formulas' 
 
 import math
 import numbers
+import re
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from .dexterity import ARRAY_MATH, closed_form_indices, rcm_gram_arrowhead
 from .jacobian import chain_entries, shift_entries
 
 _COMMUTATIVE = frozenset('+*')
+_COMPARISONS = frozenset(('>', '<', '>=', '<='))
 
 
 def _operator(op, reflected=False):
@@ -67,6 +69,7 @@ class _Trace:
         self.lines = []         # (target, expression, names it reads)
         self.seen = {}
         self.negation_of = {}   # name of -x -> x
+        self.booleans = set()   # names of comparison results (never updated in place)
 
     def emit(self, expr, *deps):
         sym = self.seen.get(expr)
@@ -125,7 +128,10 @@ class _Trace:
         ta, tb = self.text(a), self.text(b)
         if op in _COMMUTATIVE and tb < ta:
             ta, tb = tb, ta
-        return self.emit(f'{ta} {op} {tb}', a, b)
+        sym = self.emit(f'{ta} {op} {tb}', a, b)
+        if op in _COMPARISONS:
+            self.booleans.add(sym.name)
+        return sym
 
     def call(self, fn, *args):
         if all(_is_number(a) for a in args):
@@ -186,11 +192,29 @@ class _TraceMath:
                       f'else {t.text(fallback)})', num, den, fallback)
 
 
+_BINARY = re.compile(r'^(\w+) ([-+*/]) (\S+)$')
+
+
+def _in_place(target, expr, dying):
+    """``a op= b`` for ``target = a op b`` when a (or, for + and *, b) is a float temporary
+    used for the last time: no new array, and the chunk's working set stays in the cache."""
+    m = _BINARY.match(expr)
+    if m is None:
+        return None
+    a, op, b = m.groups()
+    if a not in dying and op in _COMMUTATIVE and b in dying:
+        a, b = b, a
+    if a not in dying:
+        return None
+    return f'{a} {op}= {b}; {target} = {a}'
+
+
 def _compile(trace, label, params, groups, arrays):
     """Compile the trace into ``program(*params)`` returning the groups' values flat.
 
-    With arrays, each temporary is deleted after its last use: keeping ~300 arrays of a
-    chunk alive until the return pushes the working set out of the cache (1.5x slower).
+    With arrays, each temporary is deleted after its last use (keeping ~300 arrays of a
+    chunk alive until the return pushes the working set out of the cache: 1.5x slower), and
+    an operation whose operand dies with it is done in place.
     Returns (function, source, layout {group: (start, stop)}, number of operations).
     """
     outputs = [v for _, values in groups for v in values]
@@ -203,11 +227,11 @@ def _compile(trace, label, params, groups, arrays):
                 last[d] = i
         body = []
         for i, (target, expr, deps) in enumerate(lines):
-            body.append(f'{target} = {expr}')
-            dead = sorted({d for d in deps if last[d] == i and d not in keep
-                           and d not in params})
+            dead = {d for d in deps if last[d] == i and d not in keep and d not in params}
+            body.append(_in_place(target, expr, dead - trace.booleans) or
+                        f'{target} = {expr}')
             if dead:
-                body.append(f'del {", ".join(dead)}')
+                body.append(f'del {", ".join(sorted(dead))}')
     else:
         body = [f'{target} = {expr}' for target, expr, _ in lines]
     layout, k = {}, 0
