@@ -10,8 +10,9 @@ from sinaflex_master_kinematics.dexterity import (ARRAY_MATH, FLOAT_MATH, closed
 from sinaflex_master_kinematics.evaluation import evaluate
 from sinaflex_master_kinematics.jacobian import chain_entries, shift_entries
 from sinaflex_master_kinematics.kinematics import joint_trig
-from sinaflex_master_kinematics.straight_line import (BatchProgram, ScalarProgram, _Trace,
+from sinaflex_master_kinematics.straight_line import (BatchProgram, ScalarProgram,
                                                       scalar_program)
+from sinaflex_master_kinematics.tracing import Trace
 
 from kin_helpers import random_q
 
@@ -113,7 +114,7 @@ def test_evaluate_one_configuration_matches_the_batch(model, rng):
 
 
 def test_tracing_refuses_a_branch_on_a_value():
-    t = _Trace()
+    t = Trace()
     x = t.symbol('x')
     with pytest.raises(TypeError, match='branches on a value'):
         if x > 0.0:
@@ -121,7 +122,7 @@ def test_tracing_refuses_a_branch_on_a_value():
 
 
 def test_tracing_folds_exact_identities_and_merges_repeats():
-    t = _Trace()
+    t = Trace()
     x, y = t.symbol('x'), t.symbol('y')
     assert (x * 1.0 + 0.0) is x
     assert 0.0 * x == 0.0
