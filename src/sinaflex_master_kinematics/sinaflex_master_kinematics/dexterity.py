@@ -19,11 +19,14 @@ from operator import itemgetter
 
 import numpy as np
 
+from .tracing import Trace, TraceMath, compile_trace
+
 
 class _FloatMath:
     """The few numpy functions the closed forms use, for Python floats (the 1 kHz path)."""
 
     sqrt = staticmethod(math.sqrt)
+    copysign = staticmethod(math.copysign)
     arccos = staticmethod(math.acos)
     cos = staticmethod(math.cos)
     maximum = staticmethod(max)
@@ -43,6 +46,7 @@ class _ArrayMath:
     """numpy counterparts of :class:`_FloatMath`."""
 
     sqrt = staticmethod(np.sqrt)
+    copysign = staticmethod(np.copysign)
     arccos = staticmethod(np.arccos)
     cos = staticmethod(np.cos)
     clip = staticmethod(np.clip)
@@ -228,7 +232,20 @@ class _Arrowhead:
         a, c = self.h1 - x - s11, self.h3 - x - s33
         return a + c, a * c - s13 * s13
 
-    def laguerre_step(self, x):
+    def arrays(self):
+        """The matrices' arrays in a fixed order (the structural zeros left out)."""
+        return [self.h1, self.h3, *self.d, *[p for p in self.p11 if p is not None],
+                *self.p33, *[p for p in self.p13 if p is not None]]
+
+    def fast_schur(self, x):
+        """:meth:`schur`, through its generated straight-line code (same bits)."""
+        return _generated(self)[1](*self.arrays(), x)
+
+    def fast_laguerre_step(self, x):
+        """:meth:`laguerre_step`, through its generated straight-line code (same bits)."""
+        return _generated(self)[0](*self.arrays(), x)[0]
+
+    def laguerre_step(self, x, xp=ARRAY_MATH):
         """One step of Laguerre's method on det(G - x) (cubic convergence; from outside the
         spectrum it moves monotonically towards the nearest extreme eigenvalue)."""
         w = [1.0 / (di - x) for di in self.d]
@@ -245,8 +262,8 @@ class _Arrowhead:
         sw, sw2 = w[0] + w[1] + w[2] + w[3], w2[0] + w2[1] + w2[2] + w2[3]
         g = q11 + q22 - sw                                    # (log det)'
         h = q11 * q11 + 2.0 * q12 * q21 + q22 * q22 + sw2 - tr_u  # -(log det)''
-        disc = np.sqrt(np.maximum(5.0 * (6.0 * h - g * g), 0.0))
-        return x - 6.0 / (g + np.copysign(disc, g))
+        disc = xp.sqrt(xp.maximum(5.0 * (6.0 * h - g * g), 0.0))
+        return x - 6.0 / (g + xp.copysign(disc, g))
 
     def laguerre(self, x, steps, settled=1e-6):
         """``steps`` Laguerre steps from x; after the second, only the rows still moving by
@@ -254,7 +271,7 @@ class _Arrowhead:
         x = x.copy()
         rows, arrow, xr = None, self, x
         for k in range(steps):
-            xn = arrow.laguerre_step(xr)
+            xn = arrow.fast_laguerre_step(xr)
             # An exact root makes det S = 0 and the step NaN: keep the root.
             xn = np.where(np.isnan(xn), xr, xn)
             if rows is None:
@@ -272,6 +289,47 @@ class _Arrowhead:
                     arrow, xn = arrow.take(moving), xn[moving]
             xr = xn
         return x
+
+
+_GENERATED = {}
+
+
+def _generated(arrow):
+    """(laguerre_step, schur) of arrowheads with ``arrow``'s structural zeros, as numpy
+    straight-line code traced from the methods (tracing.py), generated once.
+
+    Same operations, but each temporary is freed, or updated in place, as soon as it is
+    dead: the interpreted step keeps ~40 arrays of a chunk alive, a working set that spills
+    out of L2 and made it 1.5-2.5x slower than the generated one on the benchmark machine.
+    """
+    key = (tuple(p is None for p in arrow.p11), tuple(p is None for p in arrow.p13))
+    if key not in _GENERATED:
+        programs = []
+        for method in ('laguerre_step', 'schur'):
+            trace = Trace()
+            sym = _symbolic(arrow, trace)
+            x = trace.symbol('x')
+            out = (sym.laguerre_step(x, TraceMath(trace, arrays=True)),) \
+                if method == 'laguerre_step' else sym.schur(x)
+            programs.append(compile_trace(trace, f'arrowhead {method}',
+                                          [a.name for a in sym.arrays()] + ['x'],
+                                          [(method, out)], True)[0])
+        _GENERATED[key] = tuple(programs)
+    return _GENERATED[key]
+
+
+def _symbolic(arrow, trace):
+    """An arrowhead of symbols with ``arrow``'s structural zeros, named in arrays() order."""
+    names = (f'a{i}' for i in range(64))
+
+    def new():
+        return trace.symbol(next(names))
+    h1, h3 = new(), new()
+    d = [new() for _ in arrow.d]
+    p11 = [None if p is None else new() for p in arrow.p11]
+    p33 = [new() for _ in arrow.p33]
+    p13 = [None if p is None else new() for p in arrow.p13]
+    return _Arrowhead(h1, h3, d, p11, p33, p13)
 
 
 def arrowhead_extreme_eigenvalues(h1, h3, d, b1, b3, upper=None, rtol=1e-12,
@@ -299,15 +357,15 @@ def arrowhead_extreme_eigenvalues(h1, h3, d, b1, b3, upper=None, rtol=1e-12,
         bottom = f32.laguerre((-1e-9 * (h1 + h3)).astype(np.float32), steps[1])
         lmax, lmin = f64.laguerre(top.astype(float), 1), f64.laguerre(bottom.astype(float), 1)
         slack = rtol * lmax
-        tr, det = f64.schur(lmax + slack)
+        tr, det = f64.fast_schur(lmax + slack)
         ok = (lmax + slack > d_max) & (det > 0.0) & (tr < 0.0)
-        tr, det = f64.schur(lmax - slack)
+        tr, det = f64.fast_schur(lmax - slack)
         ok &= (lmax - slack <= d_max) | (det < 0.0) | (tr > 0.0)
         # lambda_min is known to ~eps lambda_max at best (so is LAPACK's).
         slack = rtol * np.abs(lmin) + 8.0 * _EPS * lmax
-        tr, det = f64.schur(lmin - slack)
+        tr, det = f64.fast_schur(lmin - slack)
         ok &= (lmin - slack < d_min) & (det > 0.0) & (tr > 0.0)
-        tr, det = f64.schur(lmin + slack)
+        tr, det = f64.fast_schur(lmin + slack)
         ok &= (lmin + slack >= d_min) | (det < 0.0) | (tr < 0.0)
     return lmin, lmax, ok
 

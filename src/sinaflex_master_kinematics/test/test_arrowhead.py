@@ -152,3 +152,20 @@ def test_rcm_translational_index_is_exact_where_the_3x3_closed_form_is_not(model
     for i in range(0, q.shape[0], 500):
         one = evaluate(model, q[i]).indices.translational_inverse_condition
         assert one == pytest.approx(got[i], rel=1e-14, abs=1e-16)
+
+
+@pytest.mark.parametrize('dtype', [np.float32, np.float64])
+def test_generated_steps_equal_the_methods_bit_for_bit(model, rng, dtype):
+    J = jacobian_rcm_world(model, random_q(rng, 2000))
+    arrow = _Arrowhead.from_border(*rcm_gram_arrowhead(entries_of(J))).astype(dtype)
+    for x in (arrow.h1 * 3.0, arrow.h1 * 0.5, -1e-9 * arrow.h3):
+        x = x.astype(dtype)
+        with np.errstate(all='ignore'):
+            fast, slow = arrow.fast_laguerre_step(x), arrow.laguerre_step(x)
+            assert fast.dtype == dtype
+            np.testing.assert_array_equal(fast, slow)
+            for a, b in zip(arrow.fast_schur(x), arrow.schur(x)):
+                np.testing.assert_array_equal(a, b)
+    # The generated code frees what it no longer needs and updates in place what dies.
+    step, _ = dexterity._generated(arrow)
+    assert step is dexterity._generated(arrow.take(slice(0, 10)))[0]      # one per structure
