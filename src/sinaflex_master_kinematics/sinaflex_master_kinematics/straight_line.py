@@ -125,13 +125,15 @@ def _cached(kind, model, *options):
     key = (kind, id(model)) + options
     hit = _CACHE.get(key)
     if hit is None or hit[0] is not model:
+        if len(_CACHE) >= 64:       # bounded: a swept parameter must not grow it for ever
+            _CACHE.pop(next(iter(_CACHE)))
         hit = (model, kind(model, *options))
         _CACHE[key] = hit
     return hit[1]
 
 
 def scalar_program(model, index_point='rcm', characteristic_length_m=1.0, ee_jacobian=True):
-    """The :class:`ScalarProgram` of a model and options, generated once (~20 ms) and cached.
+    """The :class:`ScalarProgram` of a model and options, generated once (~3 ms) and cached.
 
     Models are frozen, so a model object always maps to the same program.
     """
