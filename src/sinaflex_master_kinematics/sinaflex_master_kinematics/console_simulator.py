@@ -14,6 +14,7 @@ Fault injection (parameters, all off by default), for tests and demos:
 import math
 import random
 import sys
+import time
 
 import rclpy
 
@@ -83,6 +84,8 @@ class ConsoleSimulator(Node):
         d('seed', 0, 'random seed of the fault injection')
         d('wait_for_subscribers', False, 'publish only once every stream has a subscriber '
           '(benchmarks: no sample is lost to discovery)')
+        d('subscriber_settle_s', 0.5, 'with wait_for_subscribers: then wait this long, for the '
+          'subscribers to match the publishers too [s]', 0.0, 10.0)
         g = self.get_parameter
         try:
             self.geometry = load_geometry(g('geometry_file').value or None)
@@ -99,6 +102,8 @@ class ConsoleSimulator(Node):
         self.duration = g('duration_s').value
         self.rng = random.Random(g('seed').value)
         self.waiting = g('wait_for_subscribers').value
+        self.settle_ns = int(g('subscriber_settle_s').value * 1e9)
+        self.matched_ns = None
         if g('reliable').value:
             qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
@@ -126,14 +131,24 @@ class ConsoleSimulator(Node):
         now = self.get_clock().now().nanoseconds
         if self.waiting:
             if not all(p.get_subscription_count() for p in self.pubs.values()):
+                self.t0, self.matched_ns = now, None
+                return
+            # A writer sees its reader before the reader has matched the writer; best-effort
+            # samples sent in between are lost. Wait a little longer, then start.
+            if self.matched_ns is None:
+                self.matched_ns = now
+            if now - self.matched_ns < self.settle_ns:
                 self.t0 = now
                 return
             self.waiting = False
         t = (now - self.t0) * 1e-9
         if self.duration and t > self.duration:
-            # Shut the context down rather than raise: the EventsExecutor logs an exception
-            # from a callback as FATAL, even a SystemExit(0).
+            # Linger before leaving: over shared memory the last samples live in this
+            # process's segment until the subscribers have read them. Then shut the context
+            # down rather than raise (the EventsExecutor logs any exception from a callback
+            # as FATAL, even a SystemExit(0)).
             self.timer.cancel()
+            time.sleep(0.25)
             rclpy.try_shutdown(context=self.context)
             return
         self.tick += 1

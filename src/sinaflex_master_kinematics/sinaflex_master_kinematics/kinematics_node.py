@@ -130,8 +130,20 @@ class KinematicsNode(Node):
                 'gripper': self.create_publisher(JointState, f'{topic}/gripper/measured_js',
                                                  out_qos),
             }
-            ch.listening = {k: True for k in ch.publishers}   # until the first refresh
+            # Outputs nobody subscribes to are skipped. The counts are refreshed with the
+            # staleness check (<= 50 ms) and on a channel's first input. (Assuming every
+            # topic listened to until the first refresh overloaded the node at 1 kHz: its
+            # first 50 ms of samples built every message, and the queues overflowed.)
+            self._refresh_listening(ch)
             self.channels[h] = ch
+            # Warm up before the first sample: the generated programs, LAPACK's first call
+            # and the encoder would otherwise stall the first messages for ~10 ms (at 1 kHz a
+            # queue of 10 overflows).
+            lo, hi = self.geometry.limits_array()
+            for ee in (False, True):
+                evaluate(ch.model, 0.5 * (np.array(lo) + np.array(hi)), ee_jacobian=ee,
+                         characteristic_length_m=p['characteristic_length_m'])
+            conversions.dexterity_encoder(p['base_frame'], h)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.marker_pub = self.create_publisher(MarkerArray, 'handles/markers', 1)
         self.create_service(ComputeKinematics, 'compute_kinematics', self._on_compute)
@@ -263,6 +275,8 @@ class KinematicsNode(Node):
                                    f'{rejection.detail}')
 
     def _on_joint_state(self, ch, stream, payload: bytes):
+        if not ch.received:
+            self._refresh_listening(ch)     # the first input: subscribers may be there now
         ch.received[stream] += 1
         ch.last_input_monotonic[stream] = time.monotonic()
         try:
@@ -414,10 +428,13 @@ class KinematicsNode(Node):
         streams = [stream] if stream else list(ch.last_input_monotonic)
         return max(now - (ch.last_input_monotonic[s] or self.started) for s in streams)
 
+    @staticmethod
+    def _refresh_listening(ch):
+        ch.listening = {k: p.get_subscription_count() > 0 for k, p in ch.publishers.items()}
+
     def _check_stale(self):
         for ch in self.channels.values():
-            ch.listening = {k: p.get_subscription_count() > 0
-                            for k, p in ch.publishers.items()}
+            self._refresh_listening(ch)
             silent = self._silence_s(ch)
             stale = silent > self.p['input_deadline_s']
             if stale and not ch.stale:
