@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """Benchmark of kinematics_node (run by hand: scripts/with-env python bench/node_bench.py).
 
-Simulator and node in separate processes (and this observer in a third), both handles at
-RATE Hz per stream for DURATION s. Prints messages sent (simulator), received (node, from its
-diagnostics), published; input drops; end-to-end latency from the input stamp to the output's
-arrival here (p50/p99/max); the node's CPU %; then, with --find-max, the highest per-handle
-rate sustained without drops.
+Simulator and node in separate processes (and this observer in a third, subscribed to
+H/dexterity best effort like dexterity_monitor; --reliable-observer for a reliable reader),
+both handles at RATE Hz per stream for DURATION s. Prints messages sent (simulator), received
+(node, from its diagnostics), published; input drops; end-to-end latency from the input stamp
+to the output's arrival here (p50/p99/max); the CPU % of the three processes; then, with
+--find-max, the highest per-handle rate sustained without drops.
 """
 
 import argparse
@@ -35,7 +36,7 @@ def cpu_seconds(pid):
 
 
 def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
-        best_effort_observer=False):
+        best_effort_observer=True):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
     rt_args = ['--realtime-priority', str(rt)] if rt else []
@@ -48,8 +49,9 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
                          domain, os.path.join(tmp, 'node.log'))
     # The observer listens like a monitoring screen: the dexterity topic only.
     # It stores the raw bytes and deserializes after the run: cheaper while the node runs.
-    # A live display may subscribe best effort (the node's outputs stay reliable; the writer
-    # then sends that reader no heartbeats and keeps no resend state for it).
+    # Best effort by default, as dexterity_monitor subscribes (the node's outputs stay
+    # reliable; the writer then keeps no acknowledgement state for that reader);
+    # --reliable-observer for a reader that wants every sample.
     obs = Harness(domain, outputs=('dexterity',), events_executor=True, raw_outputs=True,
                   reliable_outputs=not best_effort_observer)
     time.sleep(1.0)
@@ -132,13 +134,14 @@ def main():
                     help='run the node with SCHED_FIFO priority P (needs the right to)')
     ap.add_argument('--nice', type=int, default=0, metavar='N',
                     help='run the node under nice -n N (negative needs the right to)')
-    ap.add_argument('--best-effort-observer', action='store_true',
-                    help='the observer subscribes best effort (a live display may)')
+    ap.add_argument('--reliable-observer', action='store_true',
+                    help='the observer subscribes reliable (default: best effort, as '
+                         'dexterity_monitor does)')
     ap.add_argument('--find-max', action='store_true',
                     help='then search the highest rate without drops (10 s runs)')
     args = ap.parse_args()
     opts = dict(depth=args.depth, rt=args.realtime_priority, nice=args.nice,
-                best_effort_observer=args.best_effort_observer)
+                best_effort_observer=not args.reliable_observer)
     run(args.rate, args.duration, args.executor, args.policy, **opts)
     if args.find_max:
         best = None

@@ -23,7 +23,11 @@ class DexterityMonitor(Node):
         super().__init__('sinaflex_dexterity_monitor')
         self.latest = {h: None for h in handles}
         self.count = {h: 0 for h in handles}
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # Best effort: a display wants the latest sample, not retransmissions, and a
+        # reliable reader would cost the node's writer acknowledgement work (13 % of a core
+        # at 1 kHz per stream, bench/node_bench.py). The node's outputs stay reliable for
+        # subscribers that need every sample (a recorder).
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         for h in handles:
             self.create_subscription(Dexterity, f'{h}/dexterity',
                                      lambda m, h=h: self._on(h, m), qos)
