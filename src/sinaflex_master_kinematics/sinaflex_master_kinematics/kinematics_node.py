@@ -27,6 +27,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
 from sinaflex_master_msgs.srv import ComputeKinematics
@@ -144,6 +145,12 @@ class KinematicsNode(Node):
                 evaluate(ch.model, 0.5 * (np.array(lo) + np.array(hi)), ee_jacobian=ee,
                          characteristic_length_m=p['characteristic_length_m'])
             conversions.dexterity_encoder(p['base_frame'], h)
+        # The first conversion of each message type loads its typesupport (~25 ms): do it
+        # now, not when a subscriber first appears (a 25-ms stall drops samples at 1 kHz).
+        for kind in (PoseStamped, Float64MultiArray, HandleKinematics, Dexterity, JointState,
+                     DiagnosticArray, MarkerArray):
+            serialize_message(kind())
+        np.percentile([0.0], (50, 99))
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.marker_pub = self.create_publisher(MarkerArray, 'handles/markers', 1)
         self.create_service(ComputeKinematics, 'compute_kinematics', self._on_compute)
