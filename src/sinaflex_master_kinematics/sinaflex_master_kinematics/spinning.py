@@ -8,13 +8,16 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
 
-def spin_until_shutdown(executor, period_s: float = 0.1):
+def spin_until_shutdown(executor, period_s: float = 1.0):
     """Spin with ``spin_once`` until the context shuts down (Ctrl-C, SIGTERM, shutdown()).
 
     Spins in slices of ``period_s`` rather than with ``spin()``, whose EventsExecutor version
     hangs with the rclpy 7.1.6 wheels; each slice is ``spin_until_future_complete`` on a
     future that never completes, which stays in the executor's loop for the whole slice
     (``spin_once`` returns to Python after every event: ~5 us a message more at 4 kHz).
+    Slices of 1 s, not 0.1 s: with 0.1 s, 2 of 6 runs of bench/node_bench.py at 1 kHz per
+    stream lost a burst of 20-70 samples while the CPUs sat idle (re-entering the
+    EventsExecutor is not free); with 1 s, none of 6. Shutdown wakes the executor at once.
     A callback cut off by Ctrl-C (the context is gone) is a shutdown, not a failure; anything
     raised while the context lives is a real error and propagates.
     """
