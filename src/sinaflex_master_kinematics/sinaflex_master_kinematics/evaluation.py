@@ -49,15 +49,14 @@ def _evaluate_one(model, q, index_point, characteristic_length_m, ee_jacobian):
     out = program.program(*q.tolist())
     # One array for every matrix and vector, sliced into views: one numpy call instead of
     # five (the closed forms, at the end, stay floats).
-    flat = np.fromiter(out, float, program.closed_forms)
-    R, p_rcm, p_ee = flat[:9].reshape(3, 3), flat[9:12], flat[12:15]
-    j_rcm = flat[15:51].reshape(6, 6)
-    j_ee = flat[51:87].reshape(6, 6) if program.ee_jacobian else None
-    a, b = program.index_jacobian
-    k = program.closed_forms
-    idx = indices_of_one(((out[k], out[k + 1]), (out[k + 2], out[k + 3]),
-                          out[k + 4] if index_point == 'rcm' else None, out[k + 5], out[k + 6]),
-                         flat[a:b].reshape(6, 6), characteristic_length_m)
+    flat = np.fromiter(out, float, program.n_arrays)
+    sl = program.slices
+    R, p_rcm, p_ee = flat[sl['R_base_ee']].reshape(3, 3), flat[sl['p_base_rcm_m']], \
+        flat[sl['p_base_ee_m']]
+    j_rcm = flat[sl['jacobian_rcm_world']].reshape(6, 6)
+    j_ee = flat[sl['jacobian_ee_world']].reshape(6, 6) if program.ee_jacobian else None
+    idx = indices_of_one(program.closed_forms(out),
+                         flat[program.index_jacobian].reshape(6, 6), characteristic_length_m)
     return R, p_rcm, p_ee, j_rcm, j_ee, idx
 
 
@@ -89,11 +88,7 @@ def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian,
                         'jacobian_ee_world'), dest):
         if d is not None:
             _scatter(group(out, name), d)
-    yoshikawa, = group(out, 'yoshikawa')
-    closed = (group(out, 'translational'), group(out, 'rotational'),
-              yoshikawa if index_point == 'rcm' else None,
-              *group(out, 'translational_inverse_condition'),
-              *group(out, 'rotational_inverse_condition'))
+    closed = program.closed_forms(out)
     if index_point == 'ee':
         return lapack_indices_of_batch(closed, assemble(group(out, 'index_jacobian'), (6, 6)),
                                        characteristic_length_m)

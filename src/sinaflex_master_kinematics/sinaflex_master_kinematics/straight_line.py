@@ -46,7 +46,27 @@ def _handle_groups(model, c, s, xp, index_point, length, ee_jacobian, rcm_jacobi
     return groups
 
 
-class ScalarProgram:
+class _Program:
+    """What both kinds of program share: reading the groups of an output."""
+
+    def _laid_out(self, layout, index_point, length):
+        self.layout = layout
+        self.index_point, self.characteristic_length_m = index_point, length
+        self._closed_at = layout['translational'][0]
+
+    def group(self, out, name):
+        """The values of one group in an output of the program."""
+        a, b = self.layout[name]
+        return out[a:b]
+
+    def closed_forms(self, out):
+        """The :func:`dexterity.closed_form_indices` tuple in an output of the program."""
+        k = self._closed_at
+        return ((out[k], out[k + 1]), (out[k + 2], out[k + 3]),
+                out[k + 4] if self.index_point == 'rcm' else None, out[k + 5], out[k + 6])
+
+
+class ScalarProgram(_Program):
     """One configuration's poses, Jacobians and closed-form indices as one generated function.
 
     ``program(q0, ..., q5)`` returns a flat tuple of floats laid out by ``layout``:
@@ -69,19 +89,23 @@ class ScalarProgram:
         s = tuple(trace.call('sin', qi) for qi in q)
         groups = _handle_groups(model, c, s, TraceMath(trace), index_point, length,
                                 ee_jacobian, True, scaled, False)
-        self.program, self.source, self.layout, self.n_operations = compile_trace(
+        self.program, self.source, layout, self.n_operations = compile_trace(
             trace, f'{model.name} {index_point}', [x.name for x in q], groups, False)
-        # Where the Jacobian of the indices is, and where the closed forms start.
-        self.index_jacobian = self.layout['index_jacobian' if scaled else 'jacobian_rcm_world']
-        self.closed_forms = self.layout['translational'][0]
-        self.index_point, self.characteristic_length_m = index_point, length
+        self._laid_out(layout, index_point, length)
         self.ee_jacobian = ee_jacobian
+        # The matrices and vectors come first (one array for them all); then the closed forms.
+        self.n_arrays = self._closed_at
+        self.slices = {name: slice(*layout[name]) for name in
+                       ('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'jacobian_rcm_world',
+                        'jacobian_ee_world') if name in layout}
+        index = 'index_jacobian' if scaled else 'jacobian_rcm_world'
+        self.index_jacobian = slice(*layout[index])
 
     def __call__(self, q0, q1, q2, q3, q4, q5):
         return self.program(q0, q1, q2, q3, q4, q5)
 
 
-class BatchProgram:
+class BatchProgram(_Program):
     """The same groups for a batch, as one generated numpy function of the joints' cosines
     and sines (12 arrays (N,)): ``program(c0, ..., c5, s0, ..., s5)``.
 
@@ -102,20 +126,15 @@ class BatchProgram:
         self.ee_jacobian = (ee_jacobian and keep_jacobians) or not rcm
         groups = _handle_groups(model, c, s, TraceMath(trace, arrays=True), index_point,
                                 length, self.ee_jacobian, keep_jacobians, not rcm, rcm)
-        self._program, self.source, self.layout, self.n_operations = compile_trace(
+        self._program, self.source, layout, self.n_operations = compile_trace(
             trace, f'{model.name} {index_point} batch', [x.name for x in c + s], groups,
             True, {'ratio': ARRAY_MATH.ratio})
-        self.index_point, self.characteristic_length_m = index_point, length
+        self._laid_out(layout, index_point, length)
 
     def __call__(self, c, s):
         out = self._program(*c, *s)
         n = c[0].shape
         return tuple(np.full(n, v) if isinstance(v, float) else v for v in out)
-
-    def group(self, out, name):
-        """The values of one group in an output of the program."""
-        a, b = self.layout[name]
-        return out[a:b]
 
 
 _CACHE = {}
