@@ -23,7 +23,7 @@ from .tracing import Trace, TraceMath, compile_trace
 
 
 class _FloatMath:
-    """The few numpy functions the closed forms use, for Python floats (the 1 kHz path)."""
+    """The few numpy functions the closed forms use, for Python floats (one matrix)."""
 
     sqrt = staticmethod(math.sqrt)
     copysign = staticmethod(math.copysign)

@@ -48,7 +48,7 @@ def rcm_jacobian_entries(model: HandleModel, c, s, b=None, g=None):
         # p -> S p, omega -> -S omega for S = diag(-1, 1, 1) (a reflection flips axial vectors).
         d1, d2, d3 = [(-v[0], v[1], v[2]) for v in (d1, d2, d3)]
         ang = [(v[0], -v[1], -v[2]) for v in ang]
-    # Written out (a loop of extends costs ~1 us of the 1 kHz path).
+    # Written out: a loop of extends cost ~1 us a call on floats.
     return (d1[0], d2[0], d3[0], zero, zero, zero,
             d1[1], d2[1], d3[1], zero, zero, zero,
             d1[2], d2[2], d3[2], zero, zero, zero,
@@ -74,7 +74,7 @@ def shift_entries(jac, r):
     """Entries of the Jacobian of point ``p + r`` from those of ``p``: ``v' = v + w x r``."""
     rx, ry, rz = r
     wx, wy, wz = jac[18:24], jac[24:30], jac[30:36]
-    # List comprehensions: about twice as fast as tuple(generator) on the 1 kHz path.
+    # List comprehensions: about twice as fast as tuple(generator) on floats.
     return (*[v + b * rz - c * ry for v, b, c in zip(jac[0:6], wy, wz)],
             *[v + c * rx - a * rz for v, c, a in zip(jac[6:12], wz, wx)],
             *[v + a * ry - b * rx for v, a, b in zip(jac[12:18], wx, wy)],

@@ -85,7 +85,7 @@ def as_joint_array(q, name='joint positions') -> np.ndarray:
 def joint_trig(q: np.ndarray):
     """Cosines and sines of the six joints: two 6-tuples of floats, or of (N,) arrays."""
     if q.ndim == 1:
-        # math on floats is ~20x cheaper than numpy on 0-d arrays: this is the 1 kHz path.
+        # math on floats is ~20x cheaper than numpy on 0-d arrays.
         values = q.tolist()
         return tuple(map(math.cos, values)), tuple(map(math.sin, values))
     return tuple(np.cos(q).T.copy()), tuple(np.sin(q).T.copy())
@@ -94,7 +94,7 @@ def joint_trig(q: np.ndarray):
 def matmul3(a, b):
     """Product of two 3x3 matrices given as 9 row-major entries (floats or arrays).
 
-    Written out: a generator costs a quarter of the 1 kHz path's FK.
+    Written out: a generator cost a quarter of the FK of one configuration on floats.
     """
     a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
     b0, b1, b2, b3, b4, b5, b6, b7, b8 = b

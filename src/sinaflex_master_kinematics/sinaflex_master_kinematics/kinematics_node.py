@@ -137,14 +137,12 @@ class KinematicsNode(Node):
             # first 50 ms of samples built every message, and the queues overflowed.)
             self._refresh_listening(ch)
             self.channels[h] = ch
-            # Warm up before the first sample: the generated programs, LAPACK's first call
-            # and the encoder would otherwise stall the first messages for ~10 ms (at 1 kHz a
-            # queue of 10 overflows).
+            # Warm up before the first sample: generating the programs (~3 ms each) and
+            # LAPACK's first call would otherwise delay the first messages.
             lo, hi = self.geometry.limits_array()
             for ee in (False, True):
                 evaluate(ch.model, 0.5 * (np.array(lo) + np.array(hi)), ee_jacobian=ee,
                          characteristic_length_m=p['characteristic_length_m'])
-            conversions.dexterity_encoder(p['base_frame'], h)
         # The first conversion of each message type loads its typesupport (~25 ms): do it
         # now, not when a subscriber first appears (a 25-ms stall drops samples at 1 kHz).
         for kind in (PoseStamped, Float64MultiArray, HandleKinematics, Dexterity, JointState,

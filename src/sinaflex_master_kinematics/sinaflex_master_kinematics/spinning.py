@@ -9,7 +9,7 @@ from rclpy.task import Future
 
 
 def spin_until_shutdown(executor, period_s: float = 1.0):
-    """Spin with ``spin_once`` until the context shuts down (Ctrl-C, SIGTERM, shutdown()).
+    """Spin the executor until the context shuts down (Ctrl-C, SIGTERM, shutdown()).
 
     Spins in slices of ``period_s`` rather than with ``spin()``, whose EventsExecutor version
     hangs with the rclpy 7.1.6 wheels; each slice is ``spin_until_future_complete`` on a
