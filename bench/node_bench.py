@@ -36,7 +36,7 @@ def cpu_seconds(pid):
 
 
 def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
-        best_effort_observer=True):
+        best_effort_observer=True, save=None):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
     rt_args = ['--realtime-priority', str(rt)] if rt else []
@@ -83,6 +83,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
     sim.wait(timeout=30)
     obs.spin(1.5)                                   # the last diagnostics
     lat = []
+    rows = []
     wall_minus_mono = time.time_ns() - time.monotonic() * 1e9
     msgs = [(t, deserialize_message(m, Dexterity)) for h in ('left', 'right')
             for t, m in obs.received[(h, 'dexterity')]]
@@ -93,7 +94,11 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
         # waited in the queue while this process was not spinning).
         if stamp >= first + 1_000_000_000 and t_rx <= t_end:
             lat.append(wall_minus_mono + t_rx * 1e9 - stamp)
+            rows.append((stamp, m.handle == 'left'))
     lat = np.array(lat) / 1e6
+    if save:
+        stamps = np.array(rows, dtype=np.int64).reshape(-1, 2)
+        np.savez(save, stamp_ns=stamps[:, 0], left=stamps[:, 1], latency_ms=lat)
     diag = {h: obs.latest_diagnostics(h)[2] for h in ('left', 'right')}
     obs.close()
     stop_process(node)
@@ -139,10 +144,13 @@ def main():
                          'dexterity_monitor does)')
     ap.add_argument('--find-max', action='store_true',
                     help='then search the highest rate without drops (10 s runs)')
+    ap.add_argument('--save', metavar='NPZ',
+                    help='write the per-output input stamps [ns], handles (1 = left) and '
+                         'latencies [ms] of the main run')
     args = ap.parse_args()
     opts = dict(depth=args.depth, rt=args.realtime_priority, nice=args.nice,
                 best_effort_observer=not args.reliable_observer)
-    run(args.rate, args.duration, args.executor, args.policy, **opts)
+    run(args.rate, args.duration, args.executor, args.policy, save=args.save, **opts)
     if args.find_max:
         best = None
         for rate in (250, 500, 750, 1000, 1500, 2000, 3000):

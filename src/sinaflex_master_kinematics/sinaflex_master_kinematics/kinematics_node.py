@@ -37,6 +37,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import conversions
 from .spinning import run_node
+from .throttle import Throttle
 from .evaluation import evaluate
 from .geometry import GeometryError, load_geometry
 from .joint_state_cdr import JointStateReader
@@ -100,7 +101,9 @@ class KinematicsNode(Node):
             raise SystemExit(f'kinematics_node: pairing_policy must be one of {POLICIES}')
         self.p = p
         self.started = time.monotonic()
-        self._last_warned = {}
+        # Every repeated warning goes through this first (an rclpy logger call costs
+        # ~200 us even when rclpy's own throttle then drops it: throttle.py).
+        self._throttle = Throttle(p['log_throttle_s'])
         in_qos = self._input_qos(p)
         out_qos = QoSProfile(depth=p['output_depth'], reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST,
@@ -246,6 +249,7 @@ class KinematicsNode(Node):
         except SystemExit as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.p = new
+        self._throttle.period_s = float(new['log_throttle_s'])
         for ch in self.channels.values():
             ch.pairer.max_skew_ns = int(round(new['max_skew_s'] * 1e9))
             ch.pairer.reset_after_ns = int(round(new['stamp_reset_s'] * 1e9))
@@ -269,12 +273,9 @@ class KinematicsNode(Node):
     # --- inputs ---------------------------------------------------------------------------
     def _reject(self, ch, stream, rejection: Rejection):
         ch.rejected[rejection.reason] += 1
-        # Throttled per handle and reason (rclpy throttles per call site, which would let a
-        # flood of one reason hide the first occurrence of another).
-        key = (ch.name, rejection.reason)
-        now = time.monotonic()
-        if now - self._last_warned.get(key, -math.inf) >= self.p['log_throttle_s']:
-            self._last_warned[key] = now
+        # Throttled per handle and reason, so that a flood of one reason does not hide the
+        # first occurrence of another.
+        if self._throttle.ready((ch.name, rejection.reason)):
             self.get_logger().warn(f'{ch.name} {stream}: rejected ({rejection.reason}, '
                                    f'{ch.rejected[rejection.reason]} so far): '
                                    f'{rejection.detail}')
@@ -299,9 +300,10 @@ class KinematicsNode(Node):
         result = ch.pairer.offer(sample)
         if ch.pairer.resets != resets:
             ch.noted[STAMP_RESET] += 1
-            self.get_logger().warn(f'{ch.name} {stream}: stamp jumped back by more than '
-                                   f'{self.p["stamp_reset_s"]} s (driver restart or clock '
-                                   f'reset): pairing restarted')
+            if self._throttle.ready((ch.name, STAMP_RESET)):
+                self.get_logger().warn(f'{ch.name} {stream}: stamp jumped back by more '
+                                       f'than {self.p["stamp_reset_s"]} s (driver restart or '
+                                       f'clock reset): pairing restarted')
         self._handle_pair_result(ch, stream, result)
 
     def _on_timer(self):
@@ -338,20 +340,27 @@ class KinematicsNode(Node):
             return
         if not within:
             ch.noted[OUT_OF_LIMITS] += 1
-            self.get_logger().warn(f'{ch.name}: joints outside their limits '
-                                   f'(q = {np.round(paired.q, 4).tolist()}, gripper '
-                                   f'{paired.gripper_rad:.4f}); published with '
-                                   f'within_limits = false',
-                                   throttle_duration_sec=self.p['log_throttle_s'])
+            if self._throttle.ready((ch.name, OUT_OF_LIMITS)):
+                self.get_logger().warn(f'{ch.name}: joints outside their limits '
+                                       f'(q = {[round(x, 4) for x in paired.q]}, gripper '
+                                       f'{paired.gripper_rad:.4f}); published with '
+                                       f'within_limits = false')
         ch.last_out_of_limits = not within
         value = float(getattr(idx, _INDEX_FIELD[self.p['singularity_index']]))
+        # The hysteresis keeps a real handle from flapping; fuzzed input can still cross both
+        # thresholds every sample, so the transitions are throttled too (the diagnostics
+        # always carry the current state).
         if not ch.near_singular and value < self.p['singularity_enter_threshold']:
             ch.near_singular = True
-            self.get_logger().warn(f'{ch.name}: near a singularity ({self.p["singularity_index"]}'
-                                   f' {value:.3f} < {self.p["singularity_enter_threshold"]})')
+            if self._throttle.ready((ch.name, 'singularity_entered')):
+                self.get_logger().warn(f'{ch.name}: near a singularity '
+                                       f'({self.p["singularity_index"]} {value:.3f} < '
+                                       f'{self.p["singularity_enter_threshold"]})')
         elif ch.near_singular and value > self.p['singularity_leave_threshold']:
             ch.near_singular = False
-            self.get_logger().info(f'{ch.name}: left the singularity region ({value:.3f})')
+            if self._throttle.ready((ch.name, 'singularity_left')):
+                self.get_logger().info(f'{ch.name}: left the singularity region '
+                                       f'({value:.3f})')
         # Serialising costs ~20 us a message: skip topics that nobody listens to (the
         # subscriber counts are refreshed with the staleness check, every <= 50 ms).
         if listening['dexterity']:

@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""The kinematics node's cost per input message in its own Python (run by hand:
+scripts/with-env python bench/node_callback_bench.py).
+
+Calls the node's subscription callback directly, in one process, with the serialized
+JointStates the simulator would send (both handles, the four streams interleaved as on the
+wire), and H/dexterity published to a real Fast DDS writer. No middleware delivery is
+measured: that is node_bench's end-to-end figure. Prints the median and p99 per message and
+a cProfile of the hottest functions with --profile.
+"""
+
+import argparse
+import cProfile
+import os
+import pstats
+import time
+
+import numpy as np
+import rclpy
+from rclpy.serialization import serialize_message
+
+from sinaflex_master_kinematics import conversions
+from sinaflex_master_kinematics.console_simulator import driver_readings
+from sinaflex_master_kinematics.geometry import ENCODER_JOINTS, MOTOR_JOINTS
+from sinaflex_master_kinematics.kinematics_node import KinematicsNode
+
+
+def payloads(geometry, n_ticks, rate_hz=1000.0):
+    """The wire order of n_ticks simulator ticks: (handle, stream, CDR bytes)."""
+    out = []
+    t0 = time.time_ns()
+    for k in range(n_ticks):
+        stamp = t0 + int(k * 1e9 / rate_hz)
+        for h in ('left', 'right'):
+            motor, enc = driver_readings(geometry, h, k / rate_hz)
+            out.append((h, 'motor', serialize_message(
+                conversions.make_joint_state(stamp, MOTOR_JOINTS, motor))))
+            out.append((h, 'encoder', serialize_message(
+                conversions.make_joint_state(stamp, ENCODER_JOINTS, enc))))
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--ticks', type=int, default=5000, help='simulator ticks (4 messages each)')
+    ap.add_argument('--all-outputs', action='store_true',
+                    help='as if every output topic had a subscriber (default: H/dexterity)')
+    ap.add_argument('--profile', action='store_true', help='print a cProfile of one pass')
+    args = ap.parse_args()
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    rclpy.init()
+    node = KinematicsNode()
+    msgs = payloads(node.geometry, args.ticks)
+    call = node._on_joint_state
+    channels = node.channels
+    work = [(channels[h], s, b) for h, s, b in msgs]
+
+    def one_pass():
+        times = np.empty(len(work))
+        clock = time.perf_counter_ns
+        for i, (ch, stream, buf) in enumerate(work):
+            t = clock()
+            call(ch, stream, buf)
+            times[i] = clock() - t
+        return times / 1e3
+
+    one_pass()                                   # warm-up
+    # After the warm-up: a channel's first input refreshes the subscriber counts (none here).
+    for ch in channels.values():
+        ch.listening = {k: args.all_outputs or k == 'dexterity' for k in ch.listening}
+    # New stamps for the timed passes: the pairers refuse stamps that go backwards.
+    for ch in channels.values():
+        ch.pairer.latest = {'motor': None, 'encoder': None}
+        ch.pairer.last_paired_stamp_ns = 0
+    best = None
+    for _ in range(3):
+        for ch in channels.values():
+            ch.pairer.latest = {'motor': None, 'encoder': None}
+        t = one_pass()
+        if best is None or np.median(t) < np.median(best):
+            best = t
+    published = sum(ch.published for ch in channels.values())
+    rejected = sum(sum(ch.rejected.values()) for ch in channels.values())
+    print(f"node callback, {'all outputs' if args.all_outputs else 'H/dexterity only'}: "
+          f"median {np.median(best):.1f} us, p99 {np.percentile(best, 99):.1f} us, max "
+          f"{best.max():.0f} us per input message ({len(work)} messages, best of 3 passes; "
+          f"{published} outputs, {rejected} rejected)")
+    if args.profile:
+        for ch in channels.values():
+            ch.pairer.latest = {'motor': None, 'encoder': None}
+        prof = cProfile.Profile()
+        prof.enable()
+        one_pass()
+        prof.disable()
+        pstats.Stats(prof).sort_stats('tottime').print_stats(25)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,80 @@
+"""The node's repeated warnings cost a dict lookup, not an rclpy logger call (in-process)."""
+
+import time
+
+import pytest
+import rclpy
+from rclpy.serialization import serialize_message
+
+from sinaflex_master_kinematics.conversions import make_joint_state
+from sinaflex_master_kinematics.geometry import ENCODER_JOINTS, MOTOR_JOINTS
+from sinaflex_master_kinematics.kinematics_node import KinematicsNode
+
+from ros_harness import random_domain_id
+
+pytestmark = pytest.mark.ros
+
+
+class CountingLogger:
+    def __init__(self):
+        self.calls = []
+
+    def _log(self, level, msg, **kwargs):
+        self.calls.append((level, msg, kwargs))
+
+    def warn(self, msg, **kwargs):
+        self._log('warn', msg, **kwargs)
+
+    def info(self, msg, **kwargs):
+        self._log('info', msg, **kwargs)
+
+    def error(self, msg, **kwargs):
+        self._log('error', msg, **kwargs)
+
+
+@pytest.fixture
+def node():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=random_domain_id())
+    n = KinematicsNode(context=context)
+    logger = CountingLogger()
+    n.get_logger = lambda: logger
+    try:
+        yield n, logger
+    finally:
+        n.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _feed(n, handle, stream, stamp_ns, names, positions):
+    n._on_joint_state(n.channels[handle], stream,
+                      serialize_message(make_joint_state(stamp_ns, names, positions)))
+
+
+def test_a_flood_of_out_of_limit_samples_reaches_the_logger_once(node):
+    n, logger = node
+    stamp = time.time_ns()
+    for k in range(200):
+        stamp += 1_000_000
+        # theta1 = 3 rad is far outside its limit: every pair is computed and flagged.
+        _feed(n, 'left', 'motor', stamp, MOTOR_JOINTS, [3.0, 0.1, 0.2])
+        _feed(n, 'left', 'encoder', stamp, ENCODER_JOINTS, [0.0, 0.2, 0.0, 0.1])
+    ch = n.channels['left']
+    assert ch.noted['out_of_limits'] >= 399 and ch.published >= 399
+    warned = [m for level, m, _ in logger.calls if 'outside their limits' in m]
+    assert len(warned) == 1, warned
+    # rclpy's own throttle is not used: it would still cost a logger call per sample.
+    assert all('throttle_duration_sec' not in kw for *_, kw in logger.calls)
+
+
+def test_a_flood_of_one_rejection_does_not_hide_another(node):
+    n, logger = node
+    stamp = time.time_ns()
+    for _ in range(100):
+        _feed(n, 'right', 'motor', stamp, MOTOR_JOINTS, [0.0, float('nan'), 0.2])
+    _feed(n, 'right', 'motor', 0, MOTOR_JOINTS, [0.0, 0.1, 0.2])
+    ch = n.channels['right']
+    assert ch.rejected['non_finite_position'] == 100 and ch.rejected['zero_stamp'] == 1
+    reasons = [m for level, m, _ in logger.calls if 'rejected' in m]
+    assert len(reasons) == 2, reasons
+    assert 'non_finite_position' in reasons[0] and 'zero_stamp' in reasons[1]
