@@ -13,6 +13,7 @@ import argparse
 import os
 import re
 import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -35,10 +36,45 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+# A fixed piece of pure-Python work, timed in CPU time by a small process beside the run: on
+# this shared VM the same work takes up to twice as long in spells when the neighbours are
+# busy, and everything in the chain slows down with it. The ratio to the same work timed
+# before the run says how fast the host was while the figures were taken.
+HOST_PROBE = """
+import sys, time
+def work():
+    s = 0
+    for i in range(2000):
+        s += i * i
+    return s
+end = time.monotonic() + float(sys.argv[1])
+out = []
+while time.monotonic() < end:
+    c = time.thread_time_ns()
+    work()
+    out.append(time.thread_time_ns() - c)
+    time.sleep(float(sys.argv[2]))
+print(' '.join(map(str, out)))
+"""
+
+
+def host_probe(seconds, period_s=0.01):
+    """Start the probe: a Popen whose stdout will be the CPU times [ns] of its work units."""
+    return subprocess.Popen([sys.executable, '-c', HOST_PROBE, str(seconds), str(period_s)],
+                            stdout=subprocess.PIPE, text=True)
+
+
+def probe_times(proc):
+    """The probe's CPU times per work unit [us]."""
+    out, _ = proc.communicate(timeout=60)
+    return np.array([int(x) for x in out.split()]) / 1e3
+
+
 def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
         best_effort_observer=True, save=None):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
+    reference = np.median(probe_times(host_probe(1.0, 0.002)))
     rt_args = ['--realtime-priority', str(rt)] if rt else []
     nice_args = ['nice', '-n', str(nice)] if nice else []
     node = start_process([*nice_args, 'kinematics_node', '--executor', executor, *rt_args,
@@ -62,6 +98,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
     obs.spin(1.0)                                   # warm-up (discovery, first samples)
     for key in list(obs.received):
         obs.received[key].clear()
+    probe = host_probe(duration)
     c0, t0 = cpu_seconds(node.pid), time.monotonic()
     c_sim0, c_obs0 = cpu_seconds(sim.pid), time.process_time()
     node_lat = []
@@ -80,6 +117,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
     cpu = (cpu_seconds(node.pid) - c0) / (t_end - t0) * 100
     cpu_sim = (cpu_seconds(sim.pid) - c_sim0) / (t_end - t0) * 100
     cpu_obs = (time.process_time() - c_obs0) / (t_end - t0) * 100
+    slowdown = probe_times(probe) / reference
     sim.wait(timeout=30)
     obs.spin(1.5)                                   # the last diagnostics
     lat = []
@@ -111,7 +149,10 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
     node_p99 = float(np.median(node_lat[1:])) if len(node_lat) > 1 else float('nan')
     out = dict(rate=rate, sent=sent, received=received, published=published, node_p99=node_p99,
                drops=sent - received, cpu=cpu, p50=np.percentile(lat, 50),
-               p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat))
+               p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat),
+               host_slowdown_p50=np.median(slowdown),
+               host_slowdown_p90=np.percentile(slowdown, 90),
+               host_slow_fraction=float(np.mean(slowdown > 1.5)))
     if not quiet:
         print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}, depth {depth}"
               f"{f', SCHED_FIFO {rt}' if rt else ''}{f', nice {nice}' if nice else ''}, "
@@ -124,7 +165,10 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
               f"{out['p50']:.2f} ms, p99 {out['p99']:.2f} ms, max {out['max']:.1f} ms "
               f"({len(lat)} outputs); inside the node (stamp to publish) p99 {node_p99:.2f} ms "
               f"(median of its 1-s windows); CPU: node {cpu:.0f} %, simulator {cpu_sim:.0f} %, "
-              f"observer {cpu_obs:.0f} %")
+              f"observer {cpu_obs:.0f} %; host: a fixed work unit took "
+              f"{out['host_slowdown_p50']:.2f}x (median) / {out['host_slowdown_p90']:.2f}x (p90) "
+              f"its time before the run, "
+              f">1.5x in {100 * out['host_slow_fraction']:.0f} % of the run")
     return out
 
 
