@@ -23,9 +23,9 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from . import conversions
 from .spinning import run_node
 from .geometry import ENCODER_JOINTS, MOTOR_JOINTS, GeometryError, load_geometry
+from .joint_state_cdr import JointStateWriter
 
 
 def trajectory(geometry, handle: str, t: float):
@@ -111,6 +111,10 @@ class ConsoleSimulator(Node):
             qos = qos_profile_sensor_data
         self.pubs = {(h, s): self.create_publisher(JointState, f'{h}/{s}/joint_states', qos)
                      for h in self.handles for s in ('motor', 'encoder')}
+        # Serialized by hand (one struct.pack a message): the simulator shares the machine
+        # with the node it feeds, 4,000 messages a second at 1 kHz per stream.
+        self.writers = {'motor': JointStateWriter(MOTOR_JOINTS),
+                        'encoder': JointStateWriter(ENCODER_JOINTS)}
         self.sent = 0
         self.dropped = 0
         self.t0 = self.get_clock().now().nanoseconds
@@ -160,9 +164,9 @@ class ConsoleSimulator(Node):
             motor, enc = driver_readings(self.geometry, h, t)
             if self.nan_left > 0:
                 enc[1] = float('nan')
-            self._publish((h, 'motor'), conversions.make_joint_state(now, MOTOR_JOINTS, motor))
-            self._publish((h, 'encoder'), conversions.make_joint_state(
-                now - self.delay_ns, ENCODER_JOINTS, enc))
+            self._publish((h, 'motor'), self.writers['motor'].write(now, motor))
+            self._publish((h, 'encoder'), self.writers['encoder'].write(now - self.delay_ns,
+                                                                        enc))
         if self.nan_left > 0:
             self.nan_left -= 1
 

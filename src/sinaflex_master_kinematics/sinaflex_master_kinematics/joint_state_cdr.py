@@ -3,6 +3,7 @@
 One decoder for the two readers of raw JointStates: the node's raw subscriptions (a driver
 sends the same names and layout every time, so after the first message only the stamp and
 the positions are read) and the bag replay (bag_io, which also reads whole blocks at once).
+One writer, for the console simulator: fixed names, so each message is one struct.pack.
 """
 
 import struct
@@ -105,6 +106,48 @@ class JointStateReader:
         else:
             self._template = None
         return d['sec'] * 1_000_000_000 + d['nanosec'], names, d['position'].tolist()
+
+
+class JointStateWriter:
+    """Serializes JointStates of fixed joint names and frame id: (stamp, positions) -> CDR.
+
+    Little-endian CDR as rosidl lays it out: the stamp, the frame id, the names (prepared
+    once), the positions (aligned to 8 bytes in the payload), then empty velocity and effort.
+    One struct.pack (~1 us) where building a JointState and letting rclpy convert and
+    serialize it costs ~10 us; the simulator sends 4,000 a second at 1 kHz per stream.
+    Tests check the result against rclpy's serialize_message and deserialize_message.
+    """
+
+    def __init__(self, names, frame_id: str = ''):
+        self.names = tuple(names)
+        head = b''
+        offset = 12                 # after the encapsulation header (4) and the stamp (8)
+
+        def put(chunk, align_after=1):
+            nonlocal head, offset
+            head += chunk
+            offset += len(chunk)
+            pad = -(offset - 4) % align_after
+            head += b'\0' * pad
+            offset += pad
+        raw = frame_id.encode('utf-8') + b'\0'
+        put(struct.pack('<I', len(raw)) + raw, 4)
+        put(struct.pack('<I', len(self.names)), 4)
+        for name in self.names:
+            raw = name.encode('utf-8') + b'\0'
+            put(struct.pack('<I', len(raw)) + raw, 4)
+        n = len(self.names)
+        put(struct.pack('<I', n), 8 if n else 1)
+        self._struct = struct.Struct(f'<4siI{len(head)}s{n}dII')
+        self._head = head
+
+    def write(self, stamp_ns: int, positions) -> bytes:
+        """The payload of one message (stamp [ns]; positions in the order of ``names``)."""
+        if len(positions) != len(self.names):
+            raise ValueError(f'{len(positions)} positions for {len(self.names)} names')
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        return self._struct.pack(b'\x00\x01\x00\x00', sec, nanosec, self._head, *positions,
+                                 0, 0)
 
 
 def _merged(ranges):

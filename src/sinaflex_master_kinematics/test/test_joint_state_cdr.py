@@ -68,3 +68,37 @@ def test_decoder_agrees_with_the_message_on_every_field(rng):
     assert d['frame_id'] == 'frame_x' and d['name'] == names
     assert np.array_equal(d['position'], msg.position)
     assert np.array_equal(d['velocity'], msg.velocity) and d['effort'].size == 0
+
+
+@pytest.mark.parametrize('names, frame_id', [
+    (('theta1', 'theta2', 'theta3'), ''),
+    (('yaw', 'pitch', 'roll', 'gripper'), 'left_encoder'),
+    (('a',), 'xy'),
+    ((), ''),
+])
+def test_writer_equals_rclpy_serialization(names, frame_id, rng):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from sinaflex_master_kinematics.joint_state_cdr import JointStateWriter
+    writer = JointStateWriter(names, frame_id)
+    reader = JointStateReader()
+    for stamp in (0, 1, 999_999_999, 1_797_269_809_065_123_456):
+        positions = rng.normal(size=len(names)).tolist()
+        raw = writer.write(stamp, positions)
+        want_raw, want = payload(stamp, names, positions, frame_id)
+        assert deserialize_message(raw, JointState) == want
+        # Fast DDS leaves padding uninitialised and slack at the end (ours: zeros, none):
+        # the structure and the values must be byte for byte the same.
+        ours, theirs = decode_joint_state(raw), decode_joint_state(want_raw)
+        assert ours['content'] == theirs['content'] and ours['offsets'] == theirs['offsets']
+        for a, b in ours['content'] + [(o, o + 8 * k) for o, k in ours['offsets']]:
+            assert raw[a:b] == want_raw[a:b]
+        assert len(raw) <= len(want_raw)
+        assert all(raw[i] == 0 for i in range(len(raw)) if raw[i] != want_raw[i])
+        assert reader.read(raw) == (stamp, tuple(names), positions)
+
+
+def test_writer_refuses_a_wrong_number_of_positions():
+    from sinaflex_master_kinematics.joint_state_cdr import JointStateWriter
+    with pytest.raises(ValueError, match='2 positions for 3 names'):
+        JointStateWriter(('a', 'b', 'c')).write(5, [1.0, 2.0])
