@@ -78,3 +78,31 @@ def test_a_flood_of_one_rejection_does_not_hide_another(node):
     reasons = [m for level, m, _ in logger.calls if 'rejected' in m]
     assert len(reasons) == 2, reasons
     assert 'non_finite_position' in reasons[0] and 'zero_stamp' in reasons[1]
+
+
+def test_run_node_freezes_what_start_up_built_before_spinning():
+    import gc
+    from sinaflex_master_kinematics.spinning import run_node
+    seen = {}
+
+    class OneSliceExecutor:
+        def add_node(self, node):
+            pass
+
+        def spin_until_future_complete(self, future, timeout_sec=None):
+            seen['frozen'] = gc.get_freeze_count()
+            seen['full_collection_s'] = time.perf_counter()
+            gc.collect(2)
+            seen['full_collection_s'] = time.perf_counter() - seen['full_collection_s']
+            rclpy.shutdown()
+
+    class Node:
+        def destroy_node(self):
+            pass
+    try:
+        assert run_node(['x'], Node, OneSliceExecutor) == 0
+    finally:
+        gc.unfreeze()
+    # The interpreter, numpy and rclpy alone are tens of thousands of objects.
+    assert seen['frozen'] > 10_000
+    assert seen['full_collection_s'] < 0.005

@@ -1,6 +1,7 @@
 """The spin loop and the run-and-shut-down idiom shared by the package's nodes (rclpy; not
 part of the pure core)."""
 
+import gc
 import sys
 
 import rclpy
@@ -45,6 +46,12 @@ def run_node(argv, make_node, make_executor, on_exit=None) -> int:
         node = make_node()
         executor = make_executor()
         executor.add_node(node)
+        # Everything built so far (modules, the generated programs, the node: ~42,000
+        # objects) lives until exit. Frozen, it is not scanned again: a full collection, which
+        # CPython runs once enough long-lived objects accumulate (hours into an operation),
+        # took 12-32 ms over them (50-130 samples at 4,000 a second); now microseconds.
+        gc.collect()
+        gc.freeze()
         spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
