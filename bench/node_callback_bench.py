@@ -7,6 +7,10 @@ JointStates the simulator would send (both handles, the four streams interleaved
 wire), and H/dexterity published to a real Fast DDS writer. No middleware delivery is
 measured: that is node_bench's end-to-end figure. Prints the median and p99 per message and
 a cProfile of the hottest functions with --profile.
+
+--thrash-mib M writes M MiB of memory between two messages, as the other processes and the
+host's neighbours do between two samples in a live run: the node's working set (interpreter,
+numpy, LAPACK, rclpy and Fast DDS code and data) then comes from memory again.
 """
 
 import argparse
@@ -46,6 +50,8 @@ def main():
     ap.add_argument('--all-outputs', action='store_true',
                     help='as if every output topic had a subscriber (default: H/dexterity)')
     ap.add_argument('--profile', action='store_true', help='print a cProfile of one pass')
+    ap.add_argument('--thrash-mib', type=float, nargs='*', default=[], metavar='M',
+                    help='then time passes with M MiB written between two messages')
     args = ap.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init()
@@ -55,10 +61,12 @@ def main():
     channels = node.channels
     work = [(channels[h], s, b) for h, s, b in msgs]
 
-    def one_pass():
+    def one_pass(thrash=None):
         times = np.empty(len(work))
         clock = time.perf_counter_ns
         for i, (ch, stream, buf) in enumerate(work):
+            if thrash is not None:
+                thrash += 1.0
             t = clock()
             call(ch, stream, buf)
             times[i] = clock() - t
@@ -85,6 +93,12 @@ def main():
           f"median {np.median(best):.1f} us, p99 {np.percentile(best, 99):.1f} us, max "
           f"{best.max():.0f} us per input message ({len(work)} messages, best of 3 passes; "
           f"{published} outputs, {rejected} rejected)")
+    for mib in args.thrash_mib:
+        for ch in channels.values():
+            ch.pairer.latest = {'motor': None, 'encoder': None}
+        t = one_pass(np.zeros(max(1, int(mib * 2**20 / 8))))
+        print(f'  with {mib:g} MiB written between two messages: median {np.median(t):.1f} us, '
+              f'p99 {np.percentile(t, 99):.1f} us')
     if args.profile:
         for ch in channels.values():
             ch.pairer.latest = {'motor': None, 'encoder': None}
