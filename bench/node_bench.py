@@ -71,7 +71,7 @@ def probe_times(proc):
 
 
 def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
-        best_effort_observer=True, save=None):
+        best_effort_observer=True, save=None, params=()):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
     reference = np.median(probe_times(host_probe(1.0, 0.002)))
@@ -81,7 +81,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
                           '--ros-args',
                           '-p',
                           f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0', '-p',
-                          f'input_depth:={depth}'],
+                          f'input_depth:={depth}', *[a for p in params for a in ('-p', p)]],
                          domain, os.path.join(tmp, 'node.log'))
     # The observer listens like a monitoring screen: the dexterity topic only.
     # It stores the raw bytes and deserializes after the run: cheaper while the node runs.
@@ -188,12 +188,15 @@ def main():
                          'dexterity_monitor does)')
     ap.add_argument('--find-max', action='store_true',
                     help='then search the highest rate without drops (10 s runs)')
+    ap.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
+                    help="one more parameter of the node (repeatable), e.g. "
+                         "timer_rate_hz:=10.0")
     ap.add_argument('--save', metavar='NPZ',
                     help='write the per-output input stamps [ns], handles (1 = left) and '
                          'latencies [ms] of the main run')
     args = ap.parse_args()
     opts = dict(depth=args.depth, rt=args.realtime_priority, nice=args.nice,
-                best_effort_observer=not args.reliable_observer)
+                best_effort_observer=not args.reliable_observer, params=args.param)
     run(args.rate, args.duration, args.executor, args.policy, save=args.save, **opts)
     if args.find_max:
         best = None
