@@ -19,10 +19,14 @@ from .conversions import stamp_to_ns
 class DexterityMonitor(Node):
     """Subscribes to H/dexterity and keeps the latest message and a rate per handle."""
 
-    def __init__(self, handles):
-        super().__init__('sinaflex_dexterity_monitor')
+    def __init__(self, handles, **kwargs):
+        super().__init__('sinaflex_dexterity_monitor', **kwargs)
         self.latest = {h: None for h in handles}
         self.count = {h: 0 for h in handles}
+        # (elapsed [s], counts) at the previous table: the rate shown is over the last
+        # refresh period, not an average since start (which would include the wait for the
+        # first message and hide a drop in rate).
+        self._window = (0.0, dict(self.count))
         # Best effort: a display wants the latest sample, not retransmissions, and a
         # reliable reader would cost the node's writer acknowledgement work (13 % of a core
         # at 1 kHz per stream, bench/node_bench.py). The node's outputs stay reliable for
@@ -37,7 +41,11 @@ class DexterityMonitor(Node):
         self.count[handle] += 1
 
     def table(self, elapsed):
-        """The current table as text."""
+        """The current table as text (``elapsed``: seconds since start; msgs/s is the rate
+        since the previous call)."""
+        t_prev, counts_prev = self._window
+        dt = max(elapsed - t_prev, 1e-9)
+        self._window = (elapsed, dict(self.count))
         lines = [f"{'handle':<7}{'msgs/s':>8}{'manip':>8}{'transl':>8}{'rot':>7}"
                  f"{'sigma_min':>10}  flags"]
         for h, m in self.latest.items():
@@ -46,7 +54,7 @@ class DexterityMonitor(Node):
                 continue
             flags = ('NEAR-SINGULAR ' if m.near_singular else '') + \
                 ('' if m.within_limits else 'OUT-OF-LIMITS')
-            rate = self.count[h] / max(elapsed, 1e-9)
+            rate = (self.count[h] - counts_prev[h]) / dt
             lines.append(f'{h:<7}{rate:>8.0f}{m.manipulability:>8.3f}'
                          f'{m.translational_inverse_condition:>8.3f}'
                          f'{m.rotational_inverse_condition:>7.3f}{m.sigma_min:>10.4f}  {flags}'

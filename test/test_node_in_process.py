@@ -1,4 +1,4 @@
-"""The node's repeated warnings cost a dict lookup, not an rclpy logger call (in-process)."""
+"""The node and its helpers in-process: throttled warnings, the frozen start-up, the monitor."""
 
 import time
 
@@ -106,3 +106,23 @@ def test_run_node_freezes_what_start_up_built_before_spinning():
     # The interpreter, numpy and rclpy alone are tens of thousands of objects.
     assert seen['frozen'] > 10_000
     assert seen['full_collection_s'] < 0.005
+
+
+def test_dexterity_monitor_shows_the_rate_of_the_last_refresh_period():
+    from sinaflex_master_kinematics.dexterity_monitor import DexterityMonitor
+    from sinaflex_master_msgs.msg import Dexterity
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=random_domain_id())
+    mon = DexterityMonitor(['left'], context=context)
+    try:
+        assert 'waiting for left/dexterity' in mon.table(0.5)
+        for _ in range(100):
+            mon._on('left', Dexterity(handle='left'))
+        rate = float(mon.table(1.5).splitlines()[1].split()[1])   # 100 in the last 1 s
+        assert rate == 100.0
+        for _ in range(20):
+            mon._on('left', Dexterity(handle='left'))
+        assert float(mon.table(2.0).splitlines()[1].split()[1]) == 40.0   # 20 in 0.5 s
+    finally:
+        mon.destroy_node()
+        rclpy.try_shutdown(context=context)
