@@ -17,6 +17,7 @@ from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
 from visualization_msgs.msg import Marker
 
 from .evaluation import HandleState
+from .joint_state_cdr import CdrFields
 from .kinematics import quaternion_from_rotation
 
 JACOBIAN_ROWS = 'rows [vx vy vz wx wy wz]'
@@ -156,17 +157,11 @@ class DexterityEncoder:
     """
 
     def __init__(self, frame_id: str, handle: str):
-        middle = b''
-        offset = 8                       # in the payload, after the 4-byte encapsulation
-        for text, align_after in ((frame_id, 4), (handle, 8)):
-            raw = text.encode('utf-8') + b'\0'
-            middle += struct.pack('<I', len(raw)) + raw
-            offset += 4 + len(raw)
-            pad = -offset % align_after
-            middle += b'\0' * pad
-            offset += pad
-        self._struct = struct.Struct(f'<4siI{len(middle)}s4d??')
-        self._middle = middle
+        fields = CdrFields(8)            # after the stamp
+        fields.string(frame_id)
+        fields.string(handle, 8)         # the float64 that follow
+        self._struct = struct.Struct(f'<4siI{len(fields.data)}s4d??')
+        self._middle = fields.data
 
     def encode(self, stamp_ns: int, manipulability: float, translational: float,
                rotational: float, sigma_min: float, near_singular: bool,

@@ -4,6 +4,8 @@ One decoder for the two readers of raw JointStates: the node's raw subscriptions
 sends the same names and layout every time, so after the first message only the stamp and
 the positions are read) and the bag replay (bag_io, which also reads whole blocks at once).
 One writer, for the console simulator: fixed names, so each message is one struct.pack.
+CdrFields lays out the fixed middle of such a payload (also for conversions'
+DexterityEncoder), so that the alignment rules are written once.
 """
 
 import struct
@@ -108,6 +110,35 @@ class JointStateReader:
         return d['sec'] * 1_000_000_000 + d['nanosec'], names, d['position'].tolist()
 
 
+class CdrFields:
+    """The fixed middle of a little-endian CDR payload, built field by field.
+
+    ``offset`` counts from the start of the payload proper (after the 4-byte encapsulation
+    header, where CDR alignment starts); each field may be followed by the padding that
+    aligns the next one. Used by the hand serializers of fixed-layout messages.
+    """
+
+    def __init__(self, offset: int):
+        self.data = b''
+        self.offset = offset
+
+    def _put(self, chunk: bytes, align_next: int):
+        self.data += chunk
+        self.offset += len(chunk)
+        pad = -self.offset % align_next
+        self.data += b'\0' * pad
+        self.offset += pad
+
+    def string(self, text: str, align_next: int = 4):
+        """A string: uint32 length (with the NUL), the UTF-8 bytes, the NUL."""
+        raw = text.encode('utf-8') + b'\0'
+        self._put(struct.pack('<I', len(raw)) + raw, align_next)
+
+    def count(self, n: int, align_next: int = 4):
+        """A sequence length (uint32)."""
+        self._put(struct.pack('<I', n), align_next)
+
+
 class JointStateWriter:
     """Serializes JointStates of fixed joint names and frame id: (stamp, positions) -> CDR.
 
@@ -120,26 +151,15 @@ class JointStateWriter:
 
     def __init__(self, names, frame_id: str = ''):
         self.names = tuple(names)
-        head = b''
-        offset = 12                 # after the encapsulation header (4) and the stamp (8)
-
-        def put(chunk, align_after=1):
-            nonlocal head, offset
-            head += chunk
-            offset += len(chunk)
-            pad = -(offset - 4) % align_after
-            head += b'\0' * pad
-            offset += pad
-        raw = frame_id.encode('utf-8') + b'\0'
-        put(struct.pack('<I', len(raw)) + raw, 4)
-        put(struct.pack('<I', len(self.names)), 4)
-        for name in self.names:
-            raw = name.encode('utf-8') + b'\0'
-            put(struct.pack('<I', len(raw)) + raw, 4)
         n = len(self.names)
-        put(struct.pack('<I', n), 8 if n else 1)
-        self._struct = struct.Struct(f'<4siI{len(head)}s{n}dII')
-        self._head = head
+        fields = CdrFields(8)       # after the stamp
+        fields.string(frame_id)
+        fields.count(n)
+        for name in self.names:
+            fields.string(name)
+        fields.count(n, 8 if n else 1)
+        self._struct = struct.Struct(f'<4siI{len(fields.data)}s{n}dII')
+        self._head = fields.data
 
     def write(self, stamp_ns: int, positions) -> bytes:
         """The payload of one message (stamp [ns]; positions in the order of ``names``)."""
