@@ -187,7 +187,8 @@ def main():
                     help='the observer subscribes reliable (default: best effort, as '
                          'dexterity_monitor does)')
     ap.add_argument('--find-max', action='store_true',
-                    help='then search the highest rate without drops (10 s runs)')
+                    help='then search the highest rate without drops (10-s runs, rising '
+                         'until more than 0.1 %% are dropped)')
     ap.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
                     help="one more parameter of the node (repeatable), e.g. "
                          "timer_rate_hz:=10.0")
@@ -199,13 +200,17 @@ def main():
                 best_effort_observer=not args.reliable_observer, params=args.param)
     run(args.rate, args.duration, args.executor, args.policy, save=args.save, **opts)
     if args.find_max:
-        best = None
+        # Strictly without drops, and (for comparison with earlier figures) below 0.1 %.
+        best = tolerated = None
         for rate in (250, 500, 750, 1000, 1500, 2000, 3000):
             r = run(rate, 10.0, args.executor, args.policy, **opts)
+            if r['drops'] == 0 and tolerated == best:
+                best = rate
             if r['drops'] > 0.001 * r['sent']:
                 break
-            best = rate
-        print(f'highest per-handle rate without drops (<0.1 %): {best} Hz per stream')
+            tolerated = rate
+        print(f'highest per-handle rate without drops: {best} Hz per stream (with fewer than '
+              f'0.1 % dropped: {tolerated} Hz)')
 
 
 if __name__ == '__main__':
