@@ -29,6 +29,15 @@ from sinaflex_master_msgs.msg import Dexterity  # noqa: E402
 from sinaflex_master_kinematics.conversions import stamp_to_ns  # noqa: E402
 
 
+def rss_mib(pid):
+    """Resident set size of a process [MiB]."""
+    with open(f'/proc/{pid}/status') as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024
+    return float('nan')
+
+
 def cpu_seconds(pid):
     """utime + stime of a process [s]."""
     with open(f'/proc/{pid}/stat') as f:
@@ -100,6 +109,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
         obs.received[key].clear()
     probe = host_probe(duration)
     c0, t0 = cpu_seconds(node.pid), time.monotonic()
+    rss0 = rss_mib(node.pid)
     c_sim0, c_obs0 = cpu_seconds(sim.pid), time.process_time()
     node_lat = []
     end = time.monotonic() + duration
@@ -114,6 +124,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
                     node_lat.append(float(kv['latency_stamp_to_publish_p99_ms']))
         n_diag = len(diags)
     t_end = time.monotonic()
+    rss1 = rss_mib(node.pid)
     cpu = (cpu_seconds(node.pid) - c0) / (t_end - t0) * 100
     cpu_sim = (cpu_seconds(sim.pid) - c_sim0) / (t_end - t0) * 100
     cpu_obs = (time.process_time() - c_obs0) / (t_end - t0) * 100
@@ -150,7 +161,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
     out = dict(rate=rate, sent=sent, received=received, published=published, node_p99=node_p99,
                drops=sent - received, cpu=cpu, p50=np.percentile(lat, 50),
                p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat),
-               host_slowdown_p50=np.median(slowdown),
+               rss_mib=(rss0, rss1), host_slowdown_p50=np.median(slowdown),
                host_slowdown_p90=np.percentile(slowdown, 90),
                host_slow_fraction=float(np.mean(slowdown > 1.5)))
     if not quiet:
@@ -165,10 +176,10 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
               f"{out['p50']:.2f} ms, p99 {out['p99']:.2f} ms, max {out['max']:.1f} ms "
               f"({len(lat)} outputs); inside the node (stamp to publish) p99 {node_p99:.2f} ms "
               f"(median of its 1-s windows); CPU: node {cpu:.0f} %, simulator {cpu_sim:.0f} %, "
-              f"observer {cpu_obs:.0f} %; host: a fixed work unit took "
-              f"{out['host_slowdown_p50']:.2f}x (median) / {out['host_slowdown_p90']:.2f}x (p90) "
-              f"its time before the run, "
-              f">1.5x in {100 * out['host_slow_fraction']:.0f} % of the run")
+              f"observer {cpu_obs:.0f} %; node RSS {rss0:.0f} -> {rss1:.0f} MiB; host: a fixed "
+              f"work unit took {out['host_slowdown_p50']:.2f}x (median) / "
+              f"{out['host_slowdown_p90']:.2f}x (p90) its time before the run, >1.5x in "
+              f"{100 * out['host_slow_fraction']:.0f} % of the run")
     return out
 
 
