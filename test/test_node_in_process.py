@@ -126,3 +126,36 @@ def test_dexterity_monitor_shows_the_rate_of_the_last_refresh_period():
     finally:
         mon.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
+    import math
+    from sinaflex_master_kinematics import evaluation
+    n, logger = node
+    real = evaluation.scalar_program
+
+    def poisoned(*args, **kwargs):
+        program = real(*args, **kwargs)
+
+        class Poisoned:
+            def __getattr__(self, name):
+                return getattr(program, name)
+
+            def program(self, *q):
+                out = list(program.program(*q))
+                out[40] = math.nan                  # inside the RCM Jacobian
+                return tuple(out)
+        return Poisoned()
+    monkeypatch.setattr(evaluation, 'scalar_program', poisoned)
+    published = []
+    ch = n.channels['left']
+    ch.publishers['dexterity'].publish = published.append
+    n._refresh_listening = lambda ch: None
+    ch.listening = {k: True for k in ch.listening}
+    for pub in ch.publishers.values():
+        pub.publish = published.append
+    stamp = time.time_ns()
+    _feed(n, 'left', 'motor', stamp, MOTOR_JOINTS, [0.0, 0.1, 0.2])
+    _feed(n, 'left', 'encoder', stamp, ENCODER_JOINTS, [0.0, 0.2, 0.0, 0.1])
+    assert ch.rejected['non_finite_output'] == 1 and ch.published == 0 and published == []
+    assert any('non-finite' in m for _, m, _ in logger.calls)

@@ -7,6 +7,7 @@ cache-sized chunks, with no Python loop over configurations.
 """
 
 from dataclasses import dataclass
+import math
 from typing import Callable, Optional
 
 import numpy as np
@@ -16,7 +17,8 @@ from .dexterity import (DexterityIndices, check_characteristic_length, indices_o
                         scale_linear_rows)
 from .jacobian import rcm_jacobian_entries
 from .kinematics import (HandleModel, as_joint_array, assemble, interference_free,
-                         joint_trig, within_limits)
+                         interference_free_values, joint_trig, one_configuration,
+                         within_limits, within_limits_values)
 from .straight_line import batch_program, scalar_program
 
 JACOBIAN_POINTS = ('rcm', 'ee')
@@ -42,11 +44,17 @@ class HandleState:
 _make_state = positional_constructor(HandleState)
 
 
-def _evaluate_one(model, q, index_point, characteristic_length_m, ee_jacobian):
-    """One configuration through the model's generated straight-line program (the same
-    formulas as the batch, traced once: straight_line.py)."""
+def _evaluate_one(model, values, index_point, characteristic_length_m, ee_jacobian):
+    """One configuration (6 floats) through the model's generated straight-line program (the
+    same formulas as the batch, traced once: straight_line.py)."""
     program = scalar_program(model, index_point, characteristic_length_m, ee_jacobian)
-    out = program.program(*q.tolist())
+    out = program.program(*values)
+    # Finite joints give finite results (trig and products); checked anyway, because the
+    # node publishes what this returns without looking again. A sum of the floats is the
+    # cheapest check (a NaN or an inf anywhere makes it non-finite): 1 us where two numpy
+    # reductions cost 7 us with the cold caches of a live process.
+    if not math.isfinite(sum(out)):
+        raise ValueError('kinematics gave a non-finite pose, Jacobian or index')
     # One array for every matrix and vector, sliced into views: one numpy call instead of
     # five (the closed forms, at the end, stay floats).
     flat = np.fromiter(out, float, program.n_arrays)
@@ -108,6 +116,9 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
              progress: Optional[Callable[[int], None]] = None) -> HandleState:
     """Poses, Jacobians and indices of ``model`` at q, shape (6,) or (N, 6) [rad].
 
+    Raises ValueError for non-finite joints, and for one configuration also if a result is
+    not finite (which finite joints cannot cause).
+
     ``keep_jacobians=False`` drops the (N, 6, 6) arrays (a 5 M-point sweep would need 2.9 GB
     for them); ``ee_jacobian=False`` skips the EE-point Jacobian (``jacobian_ee_world`` is
     then None); ``progress(n)`` is called after each chunk of n configurations.
@@ -116,14 +127,17 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
         raise ValueError(f'index_point must be one of {JACOBIAN_POINTS}, got {index_point!r}')
     if characteristic_length_m != 1.0:
         check_characteristic_length(characteristic_length_m)
-    q = as_joint_array(q)
     geometry = model.geometry
-    if q.ndim == 1:
-        R, p_rcm, p_ee, j_rcm, j_ee, idx = _evaluate_one(model, q, index_point,
+    one = one_configuration(q)
+    if one is not None:
+        # The 1 kHz path: one conversion to floats, then no numpy until the results.
+        q, values = one
+        R, p_rcm, p_ee, j_rcm, j_ee, idx = _evaluate_one(model, values, index_point,
                                                          characteristic_length_m, ee_jacobian)
         return _make_state(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
-                           bool(within_limits(geometry, q)),
-                           bool(interference_free(geometry, q)))
+                           within_limits_values(geometry, values),
+                           interference_free_values(geometry, values))
+    q = as_joint_array(q)
     n = q.shape[0]
     R = np.empty((n, 3, 3))
     p_rcm, p_ee = np.empty((n, 3)), np.empty((n, 3))

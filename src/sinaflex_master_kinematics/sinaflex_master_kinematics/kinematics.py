@@ -63,15 +63,30 @@ def handle_models(geometry: Geometry) -> dict:
             if h in geometry.mirrored}
 
 
+def one_configuration(q):
+    """(array (6,), the same 6 floats) if q is one finite configuration, else None.
+
+    The 1 kHz path works on the floats (math on floats, no numpy calls: with cold caches, in a
+    live process, each numpy call costs microseconds); the array is what results carry.
+    """
+    arr = np.asarray(q, dtype=float)
+    if arr.shape == (6,):
+        values = arr.tolist()
+        # math.isfinite on floats is 4x cheaper than numpy on one configuration.
+        if all(map(math.isfinite, values)):
+            return arr, values
+    return None
+
+
 def as_joint_array(q, name='joint positions') -> np.ndarray:
     """Return q as a float array of shape (6,) or (N, 6); raise ValueError if it is not one.
 
     Non-finite values are rejected: the core never turns a NaN into a plausible pose.
     """
+    one = one_configuration(q)
+    if one is not None:
+        return one[0]
     arr = np.asarray(q, dtype=float)
-    # One configuration (the 1 kHz path): math.isfinite on floats is 4x cheaper than numpy.
-    if arr.shape == (6,) and all(map(math.isfinite, arr.tolist())):
-        return arr
     if arr.ndim not in (1, 2) or arr.shape[-1] != 6:
         raise ValueError(f'{name}: expected 6 values [theta1 theta2 theta3 yaw pitch roll] '
                          f'per configuration, got shape {arr.shape}')
@@ -283,11 +298,24 @@ def rotation_from_quaternion(quat) -> np.ndarray:
         axis=-2)
 
 
+def interference_free_values(geometry: Geometry, values) -> bool:
+    """:func:`interference_free` of one configuration given as 6 floats."""
+    lo, hi = geometry.theta2_minus_theta3_rad
+    return lo <= values[1] - values[2] <= hi
+
+
+def within_limits_values(geometry: Geometry, values) -> bool:
+    """:func:`within_limits` of one configuration given as 6 floats."""
+    lower, upper = geometry.limits_array(KINEMATIC_JOINTS)
+    # map over C comparisons: no generator frame on the 1 kHz path.
+    return all(map(operator.le, lower, values)) and all(map(operator.le, values, upper))
+
+
 def interference_free(geometry: Geometry, q) -> np.ndarray:
     """True where the semi-parallelogram's theta2 - theta3 rule holds (bool, shape (...,))."""
-    lo, hi = geometry.theta2_minus_theta3_rad
     if isinstance(q, np.ndarray) and q.ndim == 1:
-        return lo <= float(q[1]) - float(q[2]) <= hi
+        return interference_free_values(geometry, q.tolist())
+    lo, hi = geometry.theta2_minus_theta3_rad
     q = np.asarray(q, dtype=float)
     d = q[..., 1] - q[..., 2]
     return (d >= lo) & (d <= hi)
@@ -295,11 +323,9 @@ def interference_free(geometry: Geometry, q) -> np.ndarray:
 
 def within_limits(geometry: Geometry, q) -> np.ndarray:
     """True where every joint of q (shape (6,) or (N, 6)) lies within its limits (bool)."""
-    lower, upper = geometry.limits_array(KINEMATIC_JOINTS)
     if isinstance(q, np.ndarray) and q.ndim == 1:
-        values = q.tolist()
-        # map over C comparisons: no generator frame on the 1 kHz path.
-        return all(map(operator.le, lower, values)) and all(map(operator.le, values, upper))
+        return within_limits_values(geometry, q.tolist())
+    lower, upper = geometry.limits_array(KINEMATIC_JOINTS)
     q = np.asarray(q, dtype=float)
     inside = (q >= np.array(lower)) & (q <= np.array(upper))
     # Column by column: an all() over a last axis of 6 is slower than five ands.
@@ -311,5 +337,5 @@ def within_limits(geometry: Geometry, q) -> np.ndarray:
 
 __all__ = ['HandleModel', 'handle_models', 'ForwardKinematics', 'forward_kinematics',
            'link_points', 'interference_free', 'quaternion_from_rotation',
-           'rotation_from_quaternion', 'within_limits', 'as_joint_array',
+           'rotation_from_quaternion', 'within_limits', 'as_joint_array', 'one_configuration',
            'M_GIMBAL', 'HANDLE_NAMES']

@@ -325,19 +325,22 @@ class KinematicsNode(Node):
         pubs, listening = ch.publishers, ch.listening
         # The EE Jacobian only goes out in H/kinematics: skip it when nobody listens.
         want_kinematics = listening['kinematics']
-        state = evaluate(ch.model, np.array(paired.q), ee_jacobian=want_kinematics,
-                         characteristic_length_m=self.p['characteristic_length_m'])
-        g_lo, g_hi = self.geometry.joint_limits_rad['gripper']
-        within = bool(state.within_limits) and g_lo <= paired.gripper_rad <= g_hi
-        idx = state.indices
-        # Finite joints give finite poses and Jacobians (only trig and products); this guard
-        # catches what should be impossible, cheaply, before anything is published (a NaN
-        # or inf anywhere makes the sum non-finite).
-        if not (math.isfinite(state.jacobian_rcm_world.sum() + state.p_base_ee_m.sum())
-                and math.isfinite(idx.manipulability) and math.isfinite(idx.sigma_min)):
-            self._reject(ch, 'output', Rejection('non_finite_output', 'kinematics gave a '
-                                                 'non-finite value; not published'))
+        # Finite joints give finite results; what should be impossible is still caught before
+        # anything is published: evaluate checks the poses, Jacobians and closed-form
+        # indices of one configuration, and the two LAPACK extremes are checked here.
+        try:
+            state = evaluate(ch.model, paired.q, ee_jacobian=want_kinematics,
+                             characteristic_length_m=self.p['characteristic_length_m'])
+        except ValueError as exc:
+            self._reject(ch, 'output', Rejection('non_finite_output', f'{exc}; not published'))
             return
+        idx = state.indices
+        if not (math.isfinite(idx.manipulability) and math.isfinite(idx.sigma_min)):
+            self._reject(ch, 'output', Rejection('non_finite_output', 'the 6x6 singular values '
+                                                 'are not finite; not published'))
+            return
+        g_lo, g_hi = self.geometry.joint_limits_rad['gripper']
+        within = state.within_limits and g_lo <= paired.gripper_rad <= g_hi
         if not within:
             ch.noted[OUT_OF_LIMITS] += 1
             if self._throttle.ready((ch.name, OUT_OF_LIMITS)):
@@ -424,7 +427,13 @@ class KinematicsNode(Node):
             response.success = False
             response.message = 'joint_positions and gripper_position must be finite'
             return response
-        state = evaluate(ch.model, q, characteristic_length_m=self.p['characteristic_length_m'])
+        try:
+            state = evaluate(ch.model, q,
+                             characteristic_length_m=self.p['characteristic_length_m'])
+        except ValueError as exc:        # what finite joints cannot cause; never a crash
+            response.success = False
+            response.message = str(exc)
+            return response
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.p['base_frame'])
         response.kinematics = conversions.handle_kinematics(header, ch.name, state,
                                                             request.gripper_position, False)
