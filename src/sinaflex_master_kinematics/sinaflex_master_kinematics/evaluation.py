@@ -49,12 +49,13 @@ def _evaluate_one(model, values, index_point, characteristic_length_m, ee_jacobi
     same formulas as the batch, traced once: straight_line.py)."""
     program = scalar_program(model, index_point, characteristic_length_m, ee_jacobian)
     out = program.program(*values)
-    # Finite joints give finite results (trig and products); checked anyway, because the
-    # node publishes what this returns without looking again. A sum of the floats is the
+    # Finite joints give finite poses and Jacobians (trig and products); checked anyway,
+    # because the node publishes them without looking again. A sum of the floats is the
     # cheapest check (a NaN or an inf anywhere makes it non-finite): 1 us where two numpy
-    # reductions cost 7 us with the cold caches of a live process.
-    if not math.isfinite(sum(out)):
-        raise ValueError('kinematics gave a non-finite pose, Jacobian or index')
+    # reductions cost 7 us with the cold caches of a live process. (Only the arrays: the
+    # closed forms after them include values the index point does not use.)
+    if not math.isfinite(sum(out[:program.n_arrays])):
+        raise ValueError('kinematics gave a non-finite pose or Jacobian')
     # One array for every matrix and vector, sliced into views: one numpy call instead of
     # five (the closed forms, at the end, stay floats).
     flat = np.fromiter(out, float, program.n_arrays)
@@ -116,8 +117,8 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
              progress: Optional[Callable[[int], None]] = None) -> HandleState:
     """Poses, Jacobians and indices of ``model`` at q, shape (6,) or (N, 6) [rad].
 
-    Raises ValueError for non-finite joints, and for one configuration also if a result is
-    not finite (which finite joints cannot cause).
+    Raises ValueError for non-finite joints, and for one configuration also if a pose or a
+    Jacobian is not finite (which finite joints cannot cause).
 
     ``keep_jacobians=False`` drops the (N, 6, 6) arrays (a 5 M-point sweep would need 2.9 GB
     for them); ``ee_jacobian=False`` skips the EE-point Jacobian (``jacobian_ee_world`` is

@@ -326,8 +326,8 @@ class KinematicsNode(Node):
         # The EE Jacobian only goes out in H/kinematics: skip it when nobody listens.
         want_kinematics = listening['kinematics']
         # Finite joints give finite results; what should be impossible is still caught before
-        # anything is published: evaluate checks the poses, Jacobians and closed-form
-        # indices of one configuration, and the two LAPACK extremes are checked here.
+        # anything is published: evaluate checks the poses and Jacobians of one
+        # configuration, and the published indices are checked here.
         try:
             state = evaluate(ch.model, paired.q, ee_jacobian=want_kinematics,
                              characteristic_length_m=self.p['characteristic_length_m'])
@@ -335,9 +335,11 @@ class KinematicsNode(Node):
             self._reject(ch, 'output', Rejection('non_finite_output', f'{exc}; not published'))
             return
         idx = state.indices
-        if not (math.isfinite(idx.manipulability) and math.isfinite(idx.sigma_min)):
-            self._reject(ch, 'output', Rejection('non_finite_output', 'the 6x6 singular values '
-                                                 'are not finite; not published'))
+        if not math.isfinite(idx.manipulability + idx.sigma_min
+                             + idx.translational_inverse_condition
+                             + idx.rotational_inverse_condition):
+            self._reject(ch, 'output', Rejection('non_finite_output', 'a dexterity index is '
+                                                 'not finite; not published'))
             return
         g_lo, g_hi = self.geometry.joint_limits_rad['gripper']
         within = state.within_limits and g_lo <= paired.gripper_rad <= g_hi
