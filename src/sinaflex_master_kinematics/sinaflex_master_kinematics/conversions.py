@@ -17,7 +17,7 @@ from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
 from visualization_msgs.msg import Marker
 
 from .evaluation import HandleState
-from .joint_state_cdr import CdrFields
+from .joint_state_cdr import AFTER_STAMP, CDR_LE_HEADER, CdrFields
 from .kinematics import quaternion_from_rotation
 
 JACOBIAN_ROWS = 'rows [vx vy vz wx wy wz]'
@@ -157,7 +157,7 @@ class DexterityEncoder:
     """
 
     def __init__(self, frame_id: str, handle: str):
-        fields = CdrFields(8)            # after the stamp
+        fields = CdrFields(AFTER_STAMP)
         fields.string(frame_id)
         fields.string(handle, 8)         # the float64 that follow
         self._struct = struct.Struct(f'<4siI{len(fields.data)}s4d??')
@@ -168,7 +168,7 @@ class DexterityEncoder:
                within_limits: bool) -> bytes:
         """The serialized message (stamp [ns]; indices as in Dexterity.msg)."""
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        return self._struct.pack(b'\x00\x01\x00\x00', sec, nanosec, self._middle,
+        return self._struct.pack(CDR_LE_HEADER, sec, nanosec, self._middle,
                                  manipulability, translational, rotational, sigma_min,
                                  near_singular, within_limits)
 

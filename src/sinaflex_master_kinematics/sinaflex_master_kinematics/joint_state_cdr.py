@@ -13,6 +13,10 @@ import struct
 import numpy as np
 
 _STAMP = struct.Struct('<iI')
+# The encapsulation header of little-endian plain CDR (what rclpy and Fast DDS write).
+CDR_LE_HEADER = b'\x00\x01\x00\x00'
+# The buffer offset after the header and a builtin_interfaces/Time stamp.
+AFTER_STAMP = 12
 
 
 def _align(o, n):
@@ -113,9 +117,10 @@ class JointStateReader:
 class CdrFields:
     """The fixed middle of a little-endian CDR payload, built field by field.
 
-    ``offset`` counts from the start of the payload proper (after the 4-byte encapsulation
-    header, where CDR alignment starts); each field may be followed by the padding that
-    aligns the next one. Used by the hand serializers of fixed-layout messages.
+    ``offset`` is where the fields start in the whole buffer, encapsulation header included
+    (``_align`` measures alignment from the end of that header, as the decoder does); each
+    field may be followed by the padding that aligns the next one. Used by the hand
+    serializers of fixed-layout messages.
     """
 
     def __init__(self, offset: int):
@@ -125,7 +130,7 @@ class CdrFields:
     def _put(self, chunk: bytes, align_next: int):
         self.data += chunk
         self.offset += len(chunk)
-        pad = -self.offset % align_next
+        pad = _align(self.offset, align_next) - self.offset
         self.data += b'\0' * pad
         self.offset += pad
 
@@ -152,7 +157,7 @@ class JointStateWriter:
     def __init__(self, names, frame_id: str = ''):
         self.names = tuple(names)
         n = len(self.names)
-        fields = CdrFields(8)       # after the stamp
+        fields = CdrFields(AFTER_STAMP)
         fields.string(frame_id)
         fields.count(n)
         for name in self.names:
@@ -166,8 +171,7 @@ class JointStateWriter:
         if len(positions) != len(self.names):
             raise ValueError(f'{len(positions)} positions for {len(self.names)} names')
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        return self._struct.pack(b'\x00\x01\x00\x00', sec, nanosec, self._head, *positions,
-                                 0, 0)
+        return self._struct.pack(CDR_LE_HEADER, sec, nanosec, self._head, *positions, 0, 0)
 
 
 def _merged(ranges):
