@@ -62,6 +62,11 @@ def main():
     work = [(channels[h], s, b) for h, s, b in msgs]
 
     def one_pass(thrash=None):
+        # Every pass sends the same stamps again: the pairers, which refuse stamps that go
+        # backwards, start afresh.
+        for ch in channels.values():
+            ch.pairer.latest = {'motor': None, 'encoder': None}
+            ch.pairer.last_paired_stamp_ns = 0
         times = np.empty(len(work))
         clock = time.perf_counter_ns
         for i, (ch, stream, buf) in enumerate(work):
@@ -76,14 +81,8 @@ def main():
     # After the warm-up: a channel's first input refreshes the subscriber counts (none here).
     for ch in channels.values():
         ch.listening = {k: args.all_outputs or k == 'dexterity' for k in ch.listening}
-    # New stamps for the timed passes: the pairers refuse stamps that go backwards.
-    for ch in channels.values():
-        ch.pairer.latest = {'motor': None, 'encoder': None}
-        ch.pairer.last_paired_stamp_ns = 0
     best = None
     for _ in range(3):
-        for ch in channels.values():
-            ch.pairer.latest = {'motor': None, 'encoder': None}
         t = one_pass()
         if best is None or np.median(t) < np.median(best):
             best = t
@@ -94,14 +93,10 @@ def main():
           f"{best.max():.0f} us per input message ({len(work)} messages, best of 3 passes; "
           f"{published} outputs, {rejected} rejected)")
     for mib in args.thrash_mib:
-        for ch in channels.values():
-            ch.pairer.latest = {'motor': None, 'encoder': None}
         t = one_pass(np.zeros(max(1, int(mib * 2**20 / 8))))
         print(f'  with {mib:g} MiB written between two messages: median {np.median(t):.1f} us, '
               f'p99 {np.percentile(t, 99):.1f} us')
     if args.profile:
-        for ch in channels.values():
-            ch.pairer.latest = {'motor': None, 'encoder': None}
         prof = cProfile.Profile()
         prof.enable()
         one_pass()
