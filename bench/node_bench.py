@@ -213,9 +213,11 @@ def main():
     if args.find_max:
         # Strictly without drops, and (for comparison with earlier figures) below 0.1 %.
         best = tolerated = None
+        clean = True                     # every rate so far without a single drop
         for rate in (250, 500, 750, 1000, 1500, 2000, 3000):
             r = run(rate, 10.0, args.executor, args.policy, **opts)
-            if r['drops'] == 0 and tolerated == best:
+            clean = clean and r['drops'] == 0
+            if clean:
                 best = rate
             if r['drops'] > 0.001 * r['sent']:
                 break

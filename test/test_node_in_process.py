@@ -149,7 +149,6 @@ def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
     monkeypatch.setattr(evaluation, 'scalar_program', poisoned)
     published = []
     ch = n.channels['left']
-    ch.publishers['dexterity'].publish = published.append
     n._refresh_listening = lambda ch: None
     ch.listening = {k: True for k in ch.listening}
     for pub in ch.publishers.values():
