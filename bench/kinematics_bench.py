@@ -20,14 +20,14 @@ import tracemalloc
 
 import numpy as np
 
-from sinaflex_master_kinematics import dexterity
-from sinaflex_master_kinematics.dexterity import gram_singular_values
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.geometry import load_geometry
-from sinaflex_master_kinematics.jacobian import rcm_jacobian_entries
-from sinaflex_master_kinematics.kinematics import (HandleModel, assemble, forward_kinematics,
-                                                   joint_trig)
-from sinaflex_master_kinematics.straight_line import batch_program
+from sinaflex_master_kinematics.core import dexterity
+from sinaflex_master_kinematics.core.dexterity import gram_singular_values
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.jacobian import rcm_jacobian_entries
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, assemble, forward_kinematics,
+                                                        joint_trig)
+from sinaflex_master_kinematics.core.straight_line import batch_program
 
 
 def machine():

@@ -26,7 +26,7 @@ from ros_harness import Harness, random_domain_id, start_process, stop_process  
 from rclpy.serialization import deserialize_message  # noqa: E402
 from sinaflex_master_msgs.msg import Dexterity  # noqa: E402
 
-from sinaflex_master_kinematics.conversions import stamp_to_ns  # noqa: E402
+from sinaflex_master_kinematics.ros.conversions import stamp_to_ns  # noqa: E402
 
 
 def rss_mib(pid):

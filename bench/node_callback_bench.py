@@ -23,10 +23,10 @@ import numpy as np
 import rclpy
 from rclpy.serialization import serialize_message
 
-from sinaflex_master_kinematics import conversions
-from sinaflex_master_kinematics.console_simulator import driver_readings
-from sinaflex_master_kinematics.geometry import ENCODER_JOINTS, MOTOR_JOINTS
-from sinaflex_master_kinematics.kinematics_node import KinematicsNode
+from sinaflex_master_kinematics.ros import conversions
+from sinaflex_master_kinematics.sim.trajectory import driver_readings
+from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS
+from sinaflex_master_kinematics.ros.kinematics_node import KinematicsNode
 
 
 def payloads(geometry, n_ticks, rate_hz=1000.0):

@@ -18,7 +18,7 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'test'))
 from bag_factory import write_session  # noqa: E402
 
-from sinaflex_master_kinematics.geometry import load_geometry  # noqa: E402
+from sinaflex_master_kinematics.core.geometry import load_geometry  # noqa: E402
 
 
 def main():

@@ -19,9 +19,9 @@ import time
 
 CASE = r'''
 import json, sys, time
-from sinaflex_master_analysis.sweep import make_grid, run_sweep
-from sinaflex_master_kinematics.geometry import load_geometry
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_analysis.workspace.sweep import make_grid, run_sweep
+from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 g = load_geometry()
 counts = json.loads(sys.argv[1])
 m = HandleModel.from_geometry(g, 'right')

@@ -21,7 +21,7 @@ from sensor_msgs.msg import JointState
 from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
 from std_msgs.msg import Float64MultiArray
 
-from sinaflex_master_kinematics.conversions import make_joint_state
+from sinaflex_master_kinematics.ros.conversions import make_joint_state
 
 MOTOR = ('theta1', 'theta2', 'theta3')
 ENCODER = ('yaw', 'pitch', 'roll', 'gripper')

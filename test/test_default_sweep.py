@@ -6,7 +6,7 @@ import json
 import pytest
 
 from sinaflex_master_analysis.cli import main
-from sinaflex_master_analysis.ceiling import ANALYTIC_BOUND
+from sinaflex_master_analysis.workspace.ceiling import ANALYTIC_BOUND
 
 pytestmark = pytest.mark.slow
 

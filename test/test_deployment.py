@@ -75,7 +75,7 @@ def test_params_file_matches_the_declared_parameters():
                                               'kinematics_node.yaml')))
     declared = params['sinaflex_kinematics']['ros__parameters']
     node_src = open(os.path.join(SRC, 'sinaflex_master_kinematics',
-                                 'sinaflex_master_kinematics', 'kinematics_node.py')).read()
+                                 'sinaflex_master_kinematics', 'ros', 'kinematics_node.py')).read()
     in_code = set(re.findall(r"^\s+d\('([a-z_0-9]+)'", node_src, re.M))
     assert set(declared) == in_code
 

@@ -6,9 +6,9 @@ import pytest
 import rclpy
 from rclpy.serialization import serialize_message
 
-from sinaflex_master_kinematics.conversions import make_joint_state
-from sinaflex_master_kinematics.geometry import ENCODER_JOINTS, MOTOR_JOINTS
-from sinaflex_master_kinematics.kinematics_node import KinematicsNode
+from sinaflex_master_kinematics.ros.conversions import make_joint_state
+from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS
+from sinaflex_master_kinematics.ros.kinematics_node import KinematicsNode
 
 from ros_harness import random_domain_id
 
@@ -82,7 +82,7 @@ def test_a_flood_of_one_rejection_does_not_hide_another(node):
 
 def test_run_node_freezes_what_start_up_built_before_spinning():
     import gc
-    from sinaflex_master_kinematics.spinning import run_node
+    from sinaflex_master_kinematics.ros.spinning import run_node
     seen = {}
 
     class OneSliceExecutor:
@@ -109,7 +109,7 @@ def test_run_node_freezes_what_start_up_built_before_spinning():
 
 
 def test_dexterity_monitor_shows_the_rate_of_the_last_refresh_period():
-    from sinaflex_master_kinematics.dexterity_monitor import DexterityMonitor
+    from sinaflex_master_kinematics.ros.dexterity_monitor import DexterityMonitor
     from sinaflex_master_msgs.msg import Dexterity
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=random_domain_id())
@@ -130,7 +130,7 @@ def test_dexterity_monitor_shows_the_rate_of_the_last_refresh_period():
 
 def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
     import math
-    from sinaflex_master_kinematics import evaluation
+    from sinaflex_master_kinematics.core import evaluation
     n, logger = node
     real = evaluation.scalar_program
 

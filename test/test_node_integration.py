@@ -6,10 +6,10 @@ import time
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics.conversions import stamp_to_ns
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.geometry import load_geometry
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_kinematics.ros.conversions import stamp_to_ns
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 from ros_harness import (ENCODER, MOTOR, Harness, random_domain_id, start_process,
                          stop_process)
@@ -192,7 +192,7 @@ def test_fuzzed_joint_states_leave_the_node_alive_and_publishing(system):
 def test_corrupt_payloads_are_rejected_as_malformed(system):
     """The node reads raw CDR bytes itself: garbage on the wire is its parser's to refuse."""
     from rclpy.serialization import serialize_message
-    from sinaflex_master_kinematics.conversions import make_joint_state
+    from sinaflex_master_kinematics.ros.conversions import make_joint_state
     h, proc, _ = system
     handle = 'left'
     rng = np.random.default_rng(7)

@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 
 from bag_factory import T0_NS, write_session
-from sinaflex_master_analysis.bag_io import (McapScan, Rosbag2McapWriter, decode_joint_state,
-                                             decode_joint_states_bulk, top_level_fields)
+from sinaflex_master_analysis.bag.mcap_io import (McapScan, Rosbag2McapWriter, decode_joint_state,
+                                                  decode_joint_states_bulk, top_level_fields)
 from sinaflex_master_analysis.cli import EXIT_DAMAGED, EXIT_INPUT, main
-from sinaflex_master_analysis.replay import gc_paused, pair_handle, read_bag, run_per_handle
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.geometry import load_geometry
-from sinaflex_master_kinematics.kinematics import HandleModel
-from sinaflex_master_kinematics.pairing import HandlePairer, Rejection, validate_sample
+from sinaflex_master_analysis.replay.pipeline import (gc_paused, pair_handle, read_bag,
+                                                      run_per_handle)
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.kinematics import HandleModel
+from sinaflex_master_kinematics.core.pairing import HandlePairer, Rejection, validate_sample
 
 
 @pytest.fixture(scope='module')
@@ -36,7 +37,7 @@ def session(tmp_path_factory, geometry):
 def _add_left_pair(writer, chans, t, encoder_lag_ns, theta3):
     """One motor and one encoder JointState of the left handle (an mcap Writer)."""
     from rclpy.serialization import serialize_message
-    from sinaflex_master_kinematics.conversions import make_joint_state
+    from sinaflex_master_kinematics.ros.conversions import make_joint_state
     writer.add_message(chans['motor'], t, serialize_message(make_joint_state(
         t, ['theta1', 'theta2', 'theta3'], [0.1, 0.2, theta3])), t)
     te = t + encoder_lag_ns
@@ -195,7 +196,7 @@ def test_gc_paused_restores_the_collector():
 def test_chunk_batches_decode_like_one_message_at_a_time(session, geometry):
     # read_bag gathers each chunk's payloads into (k, L) arrays (McapScan.on_batch); the
     # one-message-at-a-time path (on_message, as for .db3 bags) must give the same samples.
-    from sinaflex_master_analysis import replay
+    from sinaflex_master_analysis.replay import pipeline as replay
     path, _ = session
     topics = ['left/motor/joint_states', 'left/encoder/joint_states']
     batched, *_ = read_bag(path, topics, [])
@@ -407,7 +408,7 @@ def test_topics_without_a_decodable_schema_are_listed_not_fatal(tmp_path, geomet
     # A service-event topic and a channel without a schema (schema id 0) beside the joints.
     from mcap.writer import Writer
 
-    from sinaflex_master_analysis.bag_io import message_definition
+    from sinaflex_master_analysis.bag.mcap_io import message_definition
     p = tmp_path / 'mixed.mcap'
     with open(p, 'wb') as f:
         w = Writer(f)
@@ -444,7 +445,7 @@ def test_a_valid_but_empty_bag(tmp_path, capsys):
 
 
 def test_library_decoder_agrees_with_the_bulk_decoder(session):
-    from sinaflex_master_analysis.replay import _library_decode
+    from sinaflex_master_analysis.replay.pipeline import _library_decode
     path, _ = session
     items, schema = [], {}
 
@@ -474,8 +475,8 @@ def test_time_window(session, tmp_path):
 
 
 def test_time_below_and_coverage_by_hand(geometry):
-    from sinaflex_master_analysis.replay_report import coverage, time_below
-    from sinaflex_master_analysis.sweep import grid_positions, make_grid
+    from sinaflex_master_analysis.reports.replay import coverage, time_below
+    from sinaflex_master_analysis.workspace.sweep import grid_positions, make_grid
     t = np.array([0, 10, 20, 30, 40, 1040]) * 1_000_000          # ns
     v = np.array([0.5, 0.05, 0.06, 0.5, 0.05, 0.5])
     # below 0.1 from 10 to 30 ms (20 ms) and from 40 ms on, a gap capped at 0.1 s
@@ -510,7 +511,7 @@ def test_damage_inside_a_chunk_keeps_the_messages_before_it(batched):
     # A chunk whose 4th record runs past its end: the three messages before are handed over
     # (per chunk batch or one by one), then the damage is raised with the chunk's offset.
     import struct
-    from sinaflex_master_analysis import bag_io
+    from sinaflex_master_analysis.bag import mcap_io as bag_io
     ch = bag_io.Channel(7, 1, 'left/motor/joint_states', 'cdr')
     got = []
     scan = McapScan('unused.mcap', lambda c, t, p: got.append((t, bytes(p))),

@@ -14,10 +14,10 @@ import time
 
 import numpy as np
 
-from sinaflex_master_analysis.ceiling import (ANALYTIC_BOUND, handle_jacobian, maximise,
-                                              superset_jacobian)
-from sinaflex_master_kinematics.geometry import load_geometry
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_analysis.workspace.ceiling import (ANALYTIC_BOUND, handle_jacobian, maximise,
+                                                        superset_jacobian)
+from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 
 def main():

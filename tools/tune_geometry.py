@@ -33,11 +33,11 @@ import re
 import numpy as np
 from scipy.optimize import minimize
 
-from sinaflex_master_analysis.sweep import (DEFAULT_COUNTS, envelope, grid_positions,
-                                            index_statistics, make_grid)
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.geometry import load_geometry, validate_geometry
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_analysis.workspace.sweep import (DEFAULT_COUNTS, envelope, grid_positions,
+                                                      index_statistics, make_grid)
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import load_geometry, validate_geometry
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEOMETRY_SRC = os.path.join(ROOT, 'src', 'sinaflex_master_kinematics', 'config', 'geometry.yaml')

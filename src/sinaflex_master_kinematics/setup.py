@@ -27,9 +27,9 @@ setup(
     entry_points={
         'console_scripts': [
             'sinaflex-kinematics = sinaflex_master_kinematics.cli:main',
-            'kinematics_node = sinaflex_master_kinematics.kinematics_node:main',
-            'console_simulator = sinaflex_master_kinematics.console_simulator:main',
-            'dexterity_monitor = sinaflex_master_kinematics.dexterity_monitor:main',
+            'kinematics_node = sinaflex_master_kinematics.ros.kinematics_node:main',
+            'console_simulator = sinaflex_master_kinematics.ros.console_simulator:main',
+            'dexterity_monitor = sinaflex_master_kinematics.ros.dexterity_monitor:main',
         ],
     },
 )

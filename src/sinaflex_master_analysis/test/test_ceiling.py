@@ -4,12 +4,13 @@ import math
 
 import numpy as np
 
-from sinaflex_master_analysis.ceiling import (ANALYTIC_BOUND, handle_jacobian,
-                                              inverse_condition, maximise, superset_jacobian)
-from sinaflex_master_analysis.workspace_report import NUMERICAL_CEILING
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.geometry import load_geometry
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_analysis.workspace.ceiling import (ANALYTIC_BOUND, handle_jacobian,
+                                                        inverse_condition, maximise,
+                                                        superset_jacobian)
+from sinaflex_master_analysis.reports.workspace import NUMERICAL_CEILING
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 
 def test_analytic_bound_value():

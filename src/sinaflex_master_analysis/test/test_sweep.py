@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from sinaflex_master_analysis.sweep import (GridError, envelope, grid_positions,
-                                            index_statistics, make_grid, run_sweep)
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.geometry import load_geometry, set_value
-from sinaflex_master_kinematics.kinematics import HandleModel, forward_kinematics
+from sinaflex_master_analysis.workspace.sweep import (GridError, envelope, grid_positions,
+                                                      index_statistics, make_grid, run_sweep)
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import load_geometry, set_value
+from sinaflex_master_kinematics.core.kinematics import HandleModel, forward_kinematics
 
 SMALL = (3, 4, 4, 3, 3)
 
@@ -135,7 +135,7 @@ def test_default_grid_has_the_papers_size(geometry):
 
 
 def test_occupied_cells_equal_a_2d_unique(rng=np.random.default_rng(5)):
-    from sinaflex_master_analysis.plots import occupied_cells
+    from sinaflex_master_analysis.reports.plots import occupied_cells
     pts = rng.normal(scale=0.2, size=(20000, 3))
     for i, j in ((0, 1), (1, 2)):
         ref = np.unique(np.floor(pts[:, [i, j]] / 0.02), axis=0) * 0.02

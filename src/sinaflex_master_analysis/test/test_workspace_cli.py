@@ -81,7 +81,7 @@ def test_a_failed_run_leaves_no_summary(tmp_path, monkeypatch):
     out = tmp_path / 'ws'
     assert run(['sweep', *SMALL, '--no-figures', '--out', str(out)])[0] == 0
     assert (out / 'summary.json').exists()
-    from sinaflex_master_analysis import plots
+    from sinaflex_master_analysis.reports import plots
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt

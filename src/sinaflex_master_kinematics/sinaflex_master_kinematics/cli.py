@@ -16,10 +16,10 @@ import sys
 
 import numpy as np
 
-from .evaluation import HandleState, evaluate
-from .geometry import KINEMATIC_JOINTS, GeometryError, load_geometry
-from .jacobian import jacobian_in_ee_frame
-from .kinematics import HandleModel, quaternion_from_rotation
+from sinaflex_master_kinematics.core.evaluation import HandleState, evaluate
+from sinaflex_master_kinematics.core.geometry import KINEMATIC_JOINTS, GeometryError, load_geometry
+from sinaflex_master_kinematics.core.jacobian import jacobian_in_ee_frame
+from sinaflex_master_kinematics.core.kinematics import HandleModel, quaternion_from_rotation
 
 EXIT_USAGE = 2
 EXIT_INPUT = 3

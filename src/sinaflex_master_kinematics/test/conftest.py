@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics.geometry import load_geometry
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 
 @pytest.fixture(scope='session')

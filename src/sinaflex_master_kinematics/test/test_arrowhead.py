@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics import dexterity
-from sinaflex_master_kinematics.dexterity import (_Arrowhead, arrowhead_extreme_eigenvalues,
-                                                  dexterity_indices, rcm_gram_arrowhead,
-                                                  singular_values)
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.jacobian import entries_of, jacobian_rcm_world
+from sinaflex_master_kinematics.core import dexterity
+from sinaflex_master_kinematics.core.dexterity import (_Arrowhead, arrowhead_extreme_eigenvalues,
+                                                       dexterity_indices, rcm_gram_arrowhead,
+                                                       singular_values)
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.jacobian import entries_of, jacobian_rcm_world
 
 from kin_helpers import random_q
 

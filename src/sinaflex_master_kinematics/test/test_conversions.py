@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics import conversions
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.kinematics import link_points, rotation_from_quaternion
+from sinaflex_master_kinematics.ros import conversions
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.kinematics import link_points, rotation_from_quaternion
 from std_msgs.msg import Header
 
 

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics.dexterity import (ARRAY_MATH, FLOAT_MATH, dexterity_indices,
-                                                  gram_singular_values, singular_values,
-                                                  sym3_eigenvalues)
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.jacobian import jacobian_rcm_world
+from sinaflex_master_kinematics.core.dexterity import (ARRAY_MATH, FLOAT_MATH, dexterity_indices,
+                                                       gram_singular_values, singular_values,
+                                                       sym3_eigenvalues)
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.jacobian import jacobian_rcm_world
 
 from kin_helpers import random_orthogonal, random_q
 
@@ -125,8 +125,8 @@ def test_gimbal_lock_and_folded_arm_are_singular(model):
 
 def test_positional_constructor_builds_the_same_frozen_instance():
     import dataclasses
-    from sinaflex_master_kinematics.dexterity import DexterityIndices, positional_constructor
-    from sinaflex_master_kinematics.evaluation import HandleState
+    from sinaflex_master_kinematics.core.dexterity import DexterityIndices, positional_constructor
+    from sinaflex_master_kinematics.core.evaluation import HandleState
     values = (0.1, 2.0, 20.0, 0.05, 0.3, 0.4, 0.5, 1.0)
     make = positional_constructor(DexterityIndices)
     fast, slow = make(*values), DexterityIndices(*values)

@@ -5,8 +5,9 @@ import copy
 import pytest
 import yaml
 
-from sinaflex_master_kinematics.geometry import (ALL_JOINTS, GeometryError, default_geometry_path,
-                                                 load_geometry, set_value, validate_geometry)
+from sinaflex_master_kinematics.core.geometry import (ALL_JOINTS, GeometryError,
+                                                      default_geometry_path, load_geometry,
+                                                      set_value, validate_geometry)
 
 
 @pytest.fixture
@@ -101,7 +102,7 @@ def test_set_value_changes_exactly_one_value(geometry):
 
 
 def test_transmission_round_trip(geometry):
-    from sinaflex_master_kinematics.geometry import Transmission
+    from sinaflex_master_kinematics.core.geometry import Transmission
     t = Transmission(ratio=6.5, sign=-1, zero_offset_rad=0.3)
     assert t.to_joint(t.to_raw(0.42)) == pytest.approx(0.42, abs=1e-15)
     # Hand-checked: raw 1.6 -> -(1.6 - 0.3) / 6.5 = -0.2.

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.jacobian import (homogeneous_and_lmatrix, jacobian_ee_world,
-                                                 jacobian_in_ee_frame, jacobian_lmatrix,
-                                                 jacobian_rcm_world, shift_reference_point)
-from sinaflex_master_kinematics.kinematics import forward_kinematics
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.jacobian import (homogeneous_and_lmatrix, jacobian_ee_world,
+                                                      jacobian_in_ee_frame, jacobian_lmatrix,
+                                                      jacobian_rcm_world, shift_reference_point)
+from sinaflex_master_kinematics.core.kinematics import forward_kinematics
 
 from kin_helpers import random_q, vee
 

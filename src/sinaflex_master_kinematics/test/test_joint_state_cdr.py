@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
-from sinaflex_master_kinematics.conversions import joint_state_values, make_joint_state
-from sinaflex_master_kinematics.joint_state_cdr import JointStateReader, decode_joint_state
+from sinaflex_master_kinematics.ros.conversions import joint_state_values, make_joint_state
+from sinaflex_master_kinematics.wire.joint_state_cdr import JointStateReader, decode_joint_state
 
 
 def payload(stamp_ns, names, positions, frame_id='', velocity=()):
@@ -79,7 +79,7 @@ def test_decoder_agrees_with_the_message_on_every_field(rng):
 def test_writer_equals_rclpy_serialization(names, frame_id, rng):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
-    from sinaflex_master_kinematics.joint_state_cdr import JointStateWriter
+    from sinaflex_master_kinematics.wire.joint_state_cdr import JointStateWriter
     writer = JointStateWriter(names, frame_id)
     reader = JointStateReader()
     for stamp in (0, 1, 999_999_999, 1_797_269_809_065_123_456):
@@ -99,6 +99,6 @@ def test_writer_equals_rclpy_serialization(names, frame_id, rng):
 
 
 def test_writer_refuses_a_wrong_number_of_positions():
-    from sinaflex_master_kinematics.joint_state_cdr import JointStateWriter
+    from sinaflex_master_kinematics.wire.joint_state_cdr import JointStateWriter
     with pytest.raises(ValueError, match='2 positions for 3 names'):
         JointStateWriter(('a', 'b', 'c')).write(5, [1.0, 2.0])

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics.geometry import load_geometry, set_value
-from sinaflex_master_kinematics.kinematics import (HandleModel, as_joint_array,
-                                                   forward_kinematics, interference_free,
-                                                   link_points, quaternion_from_rotation,
-                                                   rotation_from_quaternion, within_limits)
+from sinaflex_master_kinematics.core.geometry import load_geometry, set_value
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, as_joint_array,
+                                                        forward_kinematics, interference_free,
+                                                        link_points, quaternion_from_rotation,
+                                                        rotation_from_quaternion, within_limits)
 
 from kin_helpers import random_q, rx, rz
 

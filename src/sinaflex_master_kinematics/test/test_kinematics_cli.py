@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from sinaflex_master_kinematics.cli import EXIT_INPUT, NAMED_POSES, main
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 
 def run(argv):
@@ -115,7 +115,7 @@ def test_poses_table_lists_every_named_pose_for_both_handles(geometry):
 
 
 def test_check_geometry(tmp_path, capsys):
-    from sinaflex_master_kinematics.geometry import default_geometry_path
+    from sinaflex_master_kinematics.core.geometry import default_geometry_path
     code, text = run(['check-geometry', default_geometry_path()])
     assert code == 0 and 'valid' in text
     bad = tmp_path / 'g.yaml'

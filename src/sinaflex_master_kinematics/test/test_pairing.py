@@ -4,12 +4,12 @@ import math
 
 import pytest
 
-from sinaflex_master_kinematics.geometry import load_geometry, validate_geometry
-from sinaflex_master_kinematics.pairing import (DUPLICATE_JOINT, LENGTH_MISMATCH,
-                                                MISSING_JOINT, NON_FINITE, SKEW,
-                                                STAMP_BACKWARDS, UNKNOWN_JOINT, ZERO_STAMP,
-                                                HandlePairer, PairedSample, Rejection,
-                                                StreamSample, validate_sample)
+from sinaflex_master_kinematics.core.geometry import load_geometry, validate_geometry
+from sinaflex_master_kinematics.core.pairing import (DUPLICATE_JOINT, LENGTH_MISMATCH,
+                                                     MISSING_JOINT, NON_FINITE, SKEW,
+                                                     STAMP_BACKWARDS, UNKNOWN_JOINT, ZERO_STAMP,
+                                                     HandlePairer, PairedSample, Rejection,
+                                                     StreamSample, validate_sample)
 
 MOTOR = ['theta1', 'theta2', 'theta3']
 ENC = ['yaw', 'pitch', 'roll', 'gripper']
@@ -110,7 +110,7 @@ def test_gripper_is_reported_not_kinematic(geometry):
 
 def test_batch_validation_gives_the_same_outcome_as_one_by_one(geometry):
     import numpy as np
-    from sinaflex_master_kinematics.pairing import validate_samples
+    from sinaflex_master_kinematics.core.pairing import validate_samples
     rng = np.random.default_rng(9)
     for names in (MOTOR, ['theta3', 'x', 'theta1', 'theta2'], ['theta1', 'theta1', 'theta2'],
                   ['theta1', 'theta2'], ENC + ['spare']):

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics.kinematics import (M_GIMBAL, forward_kinematics, joint_trig,
-                                                   rotation_0g_ee_entries,
-                                                   rotation_base_ee1_entries)
+from sinaflex_master_kinematics.core.kinematics import (M_GIMBAL, forward_kinematics, joint_trig,
+                                                        rotation_0g_ee_entries,
+                                                        rotation_base_ee1_entries)
 
 from kin_helpers import random_q, rodrigues, rx, rz
 

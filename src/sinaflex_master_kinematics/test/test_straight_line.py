@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics.dexterity import (ARRAY_MATH, FLOAT_MATH, closed_form_indices,
-                                                  rcm_gram_arrowhead)
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.jacobian import chain_entries, shift_entries
-from sinaflex_master_kinematics.kinematics import joint_trig
-from sinaflex_master_kinematics.straight_line import (BatchProgram, ScalarProgram,
-                                                      scalar_program)
-from sinaflex_master_kinematics.tracing import Trace
+from sinaflex_master_kinematics.core.dexterity import (ARRAY_MATH, FLOAT_MATH, closed_form_indices,
+                                                       rcm_gram_arrowhead)
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.jacobian import chain_entries, shift_entries
+from sinaflex_master_kinematics.core.kinematics import joint_trig
+from sinaflex_master_kinematics.core.straight_line import (BatchProgram, ScalarProgram,
+                                                           scalar_program)
+from sinaflex_master_kinematics.core.tracing import Trace
 
 from kin_helpers import random_q
 

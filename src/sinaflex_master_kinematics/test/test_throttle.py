@@ -2,7 +2,7 @@
 
 import pytest
 
-from sinaflex_master_kinematics.throttle import Throttle
+from sinaflex_master_kinematics.ros.throttle import Throttle
 
 
 class FakeClock:

@@ -13,7 +13,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sinaflex_master_msgs.msg import Dexterity
 
-from .conversions import stamp_to_ns
+from sinaflex_master_kinematics.ros.conversions import stamp_to_ns
 
 
 class DexterityMonitor(Node):

@@ -6,12 +6,13 @@ import os
 
 import numpy as np
 
-from sinaflex_master_kinematics.geometry import GeometryError, set_value
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_kinematics.core.geometry import GeometryError, set_value
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
-from . import plots
-from .report import write_json_atomic, write_text_atomic
-from .sweep import envelope, index_statistics, make_grid, run_sweep
+from sinaflex_master_analysis.reports import plots
+from sinaflex_master_analysis.reports.html import write_json_atomic, write_text_atomic
+from sinaflex_master_analysis.workspace.sweep import (envelope, index_statistics, make_grid,
+                                                      run_sweep)
 
 
 class StudyError(ValueError):

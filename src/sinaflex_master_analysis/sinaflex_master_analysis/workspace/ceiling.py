@@ -23,9 +23,9 @@ import math
 
 import numpy as np
 
-from sinaflex_master_kinematics import dexterity
-from sinaflex_master_kinematics.jacobian import jacobian_rcm_world
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_kinematics.core import dexterity
+from sinaflex_master_kinematics.core.jacobian import jacobian_rcm_world
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 ANALYTIC_BOUND = math.sqrt(math.sqrt(2.0) - 1.0)
 

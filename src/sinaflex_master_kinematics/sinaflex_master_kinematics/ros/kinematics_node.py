@@ -35,15 +35,17 @@ from std_msgs.msg import Float64MultiArray, Header
 from geometry_msgs.msg import PoseStamped
 from visualization_msgs.msg import MarkerArray
 
-from . import conversions
-from .spinning import run_node
-from .throttle import Throttle
-from .evaluation import evaluate
-from .geometry import GeometryError, load_geometry
-from .joint_state_cdr import JointStateReader
-from .kinematics import HandleModel, link_points, quaternion_from_rotation
-from .pairing import (NOTE_REASONS, OUT_OF_LIMITS, POLICIES, REJECTION_REASONS, STAMP_RESET,
-                      HandlePairer, PairedSample, Rejection, validate_sample)
+from sinaflex_master_kinematics.ros import conversions
+from sinaflex_master_kinematics.ros.spinning import run_node
+from sinaflex_master_kinematics.ros.throttle import Throttle
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import GeometryError, load_geometry
+from sinaflex_master_kinematics.wire.joint_state_cdr import JointStateReader
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, link_points,
+                                                        quaternion_from_rotation)
+from sinaflex_master_kinematics.core.pairing import (NOTE_REASONS, OUT_OF_LIMITS, POLICIES,
+                                                     REJECTION_REASONS, STAMP_RESET, HandlePairer,
+                                                     PairedSample, Rejection, validate_sample)
 
 OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
 SINGULARITY_INDICES = ('manipulability', 'translational', 'rotational')

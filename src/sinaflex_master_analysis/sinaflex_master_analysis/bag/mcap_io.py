@@ -18,7 +18,7 @@ import zlib
 from typing import Dict, List, Optional
 
 import numpy as np
-from sinaflex_master_kinematics.joint_state_cdr import decode_joint_state
+from sinaflex_master_kinematics.wire.joint_state_cdr import decode_joint_state
 
 MAGIC = b'\x89MCAP0\r\n'
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6

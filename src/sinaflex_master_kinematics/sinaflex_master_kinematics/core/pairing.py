@@ -16,7 +16,7 @@ from typing import Dict, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .geometry import ENCODER_JOINTS, MOTOR_JOINTS, Geometry
+from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS, Geometry
 
 # Rejection reasons (the keys of the diagnostics' counters).
 NON_FINITE = 'non_finite_position'

@@ -16,9 +16,10 @@ from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.kinematics import (HandleModel, assemble, ee_offset_entries,
-                                                   interference_free, joint_trig, pose_entries)
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, assemble, ee_offset_entries,
+                                                        interference_free, joint_trig,
+                                                        pose_entries)
 
 SWEPT_JOINTS = ('theta1', 'theta2', 'theta3', 'yaw', 'pitch')
 DEFAULT_COUNTS = (11, 11, 11, 20, 21)

@@ -7,11 +7,11 @@ and benchmarks.
 
 import math
 
-from sinaflex_master_kinematics.console_simulator import driver_readings
-from sinaflex_master_kinematics.conversions import make_joint_state
-from sinaflex_master_kinematics.geometry import ENCODER_JOINTS, MOTOR_JOINTS
+from sinaflex_master_kinematics.sim.trajectory import driver_readings
+from sinaflex_master_kinematics.ros.conversions import make_joint_state
+from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS
 
-from .bag_io import Rosbag2McapWriter
+from sinaflex_master_analysis.bag.mcap_io import Rosbag2McapWriter
 
 T0_NS = 1_797_000_000_000_000_000
 

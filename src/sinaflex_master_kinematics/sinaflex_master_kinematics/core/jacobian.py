@@ -13,9 +13,11 @@ point [m/s], then angular velocity [rad/s]), columns [theta1 theta2 theta3 yaw p
 
 import numpy as np
 
-from .kinematics import (HandleModel, M_GIMBAL, as_joint_array, assemble, joint_trig,
-                         rotation_0g_ee_entries, rotation_base_0g_entries,
-                         arm_reach_height, pose_entries)
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, M_GIMBAL, as_joint_array,
+                                                        assemble, joint_trig,
+                                                        rotation_0g_ee_entries,
+                                                        rotation_base_0g_entries, arm_reach_height,
+                                                        pose_entries)
 
 
 def rcm_jacobian_entries(model: HandleModel, c, s, b=None, g=None):

@@ -7,10 +7,12 @@ import time
 import numpy as np
 import yaml
 
-from . import plots
-from .ceiling import ANALYTIC_BOUND
-from .report import img, page, table, write_json_atomic, write_npz, write_text_atomic
-from .sweep import READINGS, index_tables, valid_pairs, envelope, index_statistics
+from sinaflex_master_analysis.reports import plots
+from sinaflex_master_analysis.workspace.ceiling import ANALYTIC_BOUND
+from sinaflex_master_analysis.reports.html import (img, page, table, write_json_atomic, write_npz,
+                                                   write_text_atomic)
+from sinaflex_master_analysis.workspace.sweep import (READINGS, index_tables, valid_pairs,
+                                                      envelope, index_statistics)
 
 PAPER = {'points': 508_200, 'extent_mm': [574.0, 484.0, 560.0], 'gci': 0.44,
          'index_range': [0.1, 0.9], 'fraction_above_0_44': 0.5}

@@ -1,5 +1,5 @@
 """Replay a recorded session: pair motor and encoder samples per handle exactly as the live
-node does (``sinaflex_master_kinematics.pairing``, the same code), then compute pose and
+node does (``sinaflex_master_kinematics.core.pairing``, the same code), then compute pose and
 indices of every paired sample in batches.
 """
 
@@ -21,14 +21,15 @@ from typing import Dict, List, Optional
 import numpy as np
 import yaml
 
-from sinaflex_master_kinematics.evaluation import evaluate
-from sinaflex_master_kinematics.kinematics import HandleModel
-from sinaflex_master_kinematics.pairing import (HandlePairer, PairedSample, Rejection,
-                                                new_stream_sample, stream_joints,
-                                                validate_samples)
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.kinematics import HandleModel
+from sinaflex_master_kinematics.core.pairing import (HandlePairer, PairedSample, Rejection,
+                                                     new_stream_sample, stream_joints,
+                                                     validate_samples)
 
-from .bag_io import (JOINT_STATE, BagError, McapScan, decode_joint_state_rows,
-                     decode_joint_states_bulk, is_exact_joint_state)
+from sinaflex_master_analysis.bag.mcap_io import (JOINT_STATE, BagError, McapScan,
+                                                  decode_joint_state_rows,
+                                                  decode_joint_states_bulk, is_exact_joint_state)
 
 KINEMATICS_TYPE = 'sinaflex_master_msgs/msg/HandleKinematics'
 FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (bounded RAM)
@@ -237,7 +238,7 @@ def _library_decode(schema, payloads, times):
     """JointStates whose schema text is not the standard layout: the mcap-ros2 decoder."""
     from mcap.records import Schema as McapSchema
     from mcap_ros2.decoder import DecoderFactory
-    from .bag_io import JointStateBatch
+    from sinaflex_master_analysis.bag.mcap_io import JointStateBatch
     decoder = DecoderFactory().decoder_for('cdr', McapSchema(
         id=schema.id, name=schema.name, encoding=schema.encoding, data=schema.data))
     n = len(payloads)

@@ -16,9 +16,9 @@ from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
 from visualization_msgs.msg import Marker
 
-from .evaluation import HandleState
-from .joint_state_cdr import AFTER_STAMP, CDR_LE_HEADER, CdrFields
-from .kinematics import quaternion_from_rotation
+from sinaflex_master_kinematics.core.evaluation import HandleState
+from sinaflex_master_kinematics.wire.joint_state_cdr import AFTER_STAMP, CDR_LE_HEADER, CdrFields
+from sinaflex_master_kinematics.core.kinematics import quaternion_from_rotation
 
 JACOBIAN_ROWS = 'rows [vx vy vz wx wy wz]'
 JACOBIAN_COLS = 'cols [theta1 theta2 theta3 yaw pitch roll]'

@@ -24,7 +24,7 @@ import operator
 
 import numpy as np
 
-from .geometry import Geometry, HANDLE_NAMES, KINEMATIC_JOINTS
+from sinaflex_master_kinematics.core.geometry import Geometry, HANDLE_NAMES, KINEMATIC_JOINTS
 
 # (x, y, z) -> (z, x, y): the gimbal's roll axis is the pitch frame's y axis.
 M_GIMBAL = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0))

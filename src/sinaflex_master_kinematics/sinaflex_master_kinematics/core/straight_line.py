@@ -12,9 +12,10 @@ import math
 
 import numpy as np
 
-from .dexterity import ARRAY_MATH, closed_form_indices, rcm_gram_arrowhead
-from .jacobian import chain_entries, shift_entries
-from .tracing import Trace, TraceMath, compile_trace
+from sinaflex_master_kinematics.core.dexterity import (ARRAY_MATH, closed_form_indices,
+                                                       rcm_gram_arrowhead)
+from sinaflex_master_kinematics.core.jacobian import chain_entries, shift_entries
+from sinaflex_master_kinematics.core.tracing import Trace, TraceMath, compile_trace
 
 
 def _handle_groups(model, c, s, xp, index_point, length, ee_jacobian, rcm_jacobian,

@@ -5,10 +5,11 @@ import os
 
 import numpy as np
 
-from sinaflex_master_kinematics.kinematics import HandleModel
+from sinaflex_master_kinematics.core.kinematics import HandleModel
 
-from .report import img, page, table, write_json_atomic, write_npz, write_text_atomic
-from .sweep import grid_positions, index_statistics, make_grid
+from sinaflex_master_analysis.reports.html import (img, page, table, write_json_atomic, write_npz,
+                                                   write_text_atomic)
+from sinaflex_master_analysis.workspace.sweep import grid_positions, index_statistics, make_grid
 
 VOXEL_M = 0.02
 
@@ -137,7 +138,8 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
     last."""
     pngs = {}
     if figures and any(len(hr.t_ns) for hr in handles.values()):
-        from . import plots     # matplotlib: half a second of start-up, only for figures
+        # matplotlib: half a second of start-up, only for figures.
+        from sinaflex_master_analysis.reports import plots
         t0 = min(int(hr.t_ns[0]) for hr in handles.values() if len(hr.t_ns))
         pngs['timeline.png'] = plots.replay_timeline(
             {h: ((hr.t_ns - t0) / 1e9, hr.indices['manipulability'], hr.indices[warning_index])

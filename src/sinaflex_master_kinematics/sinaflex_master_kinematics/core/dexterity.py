@@ -19,7 +19,7 @@ from operator import itemgetter
 
 import numpy as np
 
-from .tracing import Trace, TraceMath, compile_trace
+from sinaflex_master_kinematics.core.tracing import Trace, TraceMath, compile_trace
 
 
 class _FloatMath:

@@ -12,14 +12,18 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .dexterity import (DexterityIndices, check_characteristic_length, indices_of_one,
-                        lapack_indices_of_batch, positional_constructor, rcm_indices_of_batch,
-                        scale_linear_rows)
-from .jacobian import rcm_jacobian_entries
-from .kinematics import (HandleModel, as_joint_array, assemble, interference_free,
-                         interference_free_values, joint_trig, one_configuration,
-                         within_limits, within_limits_values)
-from .straight_line import batch_program, scalar_program
+from sinaflex_master_kinematics.core.dexterity import (DexterityIndices,
+                                                       check_characteristic_length, indices_of_one,
+                                                       lapack_indices_of_batch,
+                                                       positional_constructor,
+                                                       rcm_indices_of_batch, scale_linear_rows)
+from sinaflex_master_kinematics.core.jacobian import rcm_jacobian_entries
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, as_joint_array, assemble,
+                                                        interference_free,
+                                                        interference_free_values, joint_trig,
+                                                        one_configuration, within_limits,
+                                                        within_limits_values)
+from sinaflex_master_kinematics.core.straight_line import batch_program, scalar_program
 
 JACOBIAN_POINTS = ('rcm', 'ee')
 

@@ -1,0 +1,1 @@
+"""sinaflex_master_analysis.reports."""

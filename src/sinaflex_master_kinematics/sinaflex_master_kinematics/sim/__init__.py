@@ -1,0 +1,1 @@
+"""sinaflex_master_kinematics.sim: simulated motion, no ROS."""
