@@ -27,10 +27,13 @@ ALLOWED = {
     (ANA, 'bag'): ({'kin.core', 'kin.wire', 'ana.bag'}, False),
     (ANA, 'replay'): ({'kin.core', 'kin.wire', 'kin.sim', 'ana.bag', 'ana.replay'}, False),
     (ANA, 'workspace'): ({'kin.core', 'ana.workspace'}, False),
-    (ANA, 'reports'): ({'kin.core', 'ana.workspace', 'ana.replay', 'ana.bag', 'ana.reports'},
-                       False),
+    (ANA, 'reports'): ({'kin.core', 'ana.workspace', 'ana.replay', 'ana.bag', 'ana.jobs',
+                        'ana.reports'}, False),
+    # Many-task jobs on Dask (study, optimize, fleet replay): they run workspace and replay
+    # tasks, and nothing below them knows about the cluster.
+    (ANA, 'jobs'): ({'kin.core', 'ana.bag', 'ana.replay', 'ana.workspace', 'ana.jobs'}, False),
     (ANA, 'cli'): ({'kin.core', 'kin.wire', 'kin.sim', 'ana.bag', 'ana.replay',
-                    'ana.workspace', 'ana.reports', 'ana.cli'}, False),
+                    'ana.workspace', 'ana.reports', 'ana.jobs', 'ana.cli'}, False),
     (ANA, '__init__'): (set(), False),
 }
 
