@@ -79,9 +79,9 @@ def test_outputs_equal_the_core_for_both_handles(system):
         assert kin.header.frame_id == 'console_base' and kin.handle == handle
         assert np.array_equal(np.asarray(kin.joint_positions), np.array(q))
         assert np.array_equal(np.asarray(kin.jacobian).reshape(6, 6),
-                              expected.jacobian_rcm_world)
+                              expected.jacobian_rcm_base)
         assert np.array_equal(np.asarray(kin.jacobian_ee).reshape(6, 6),
-                              expected.jacobian_ee_world)
+                              expected.jacobian_ee_base)
         assert kin.manipulability == float(expected.indices.manipulability)
         cp = _find(h, handle, 'measured_cp', stamp)
         p = cp.pose.position
@@ -257,7 +257,7 @@ def test_service_computes_like_the_core(system):
     assert res.success
     expected = evaluate(_models()['left'], np.array(req.joint_positions))
     assert np.array_equal(np.asarray(res.kinematics.jacobian).reshape(6, 6),
-                          expected.jacobian_rcm_world)
+                          expected.jacobian_rcm_base)
     fut = client.call_async(ComputeKinematics.Request(handle='middle'))
     assert h.spin_until(fut.done, 5)
     assert not fut.result().success and 'unknown handle' in fut.result().message

@@ -57,7 +57,7 @@ def state_to_dict(state: HandleState, i=None) -> dict:
     def pick(a):
         return a if i is None else a[i]
     R = pick(state.R_base_ee)
-    j_rcm, j_ee = pick(state.jacobian_rcm_world), pick(state.jacobian_ee_world)
+    j_rcm, j_ee = pick(state.jacobian_rcm_base), pick(state.jacobian_ee_base)
     idx = state.indices
     return {
         'handle': state.handle,
@@ -69,7 +69,7 @@ def state_to_dict(state: HandleState, i=None) -> dict:
         'jacobian': _matrix(j_rcm),
         'jacobian_layout': 'rows [vx vy vz wx wy wz] of the RCM point in base-frame axes, '
                            'columns [theta1 theta2 theta3 yaw pitch roll] (paper eq 8)',
-        'jacobian_ee_world': _matrix(j_ee),
+        'jacobian_ee_base': _matrix(j_ee),
         'jacobian_rcm_body': _matrix(jacobian_in_ee_frame(j_rcm, R)),
         'jacobian_ee_body': _matrix(jacobian_in_ee_frame(j_ee, R)),
         'index_point': state.index_point,

@@ -8,7 +8,7 @@ from sinaflex_master_kinematics.core.dexterity import (_Arrowhead, arrowhead_ext
                                                        dexterity_indices, rcm_gram_arrowhead,
                                                        singular_values)
 from sinaflex_master_kinematics.core.evaluation import evaluate
-from sinaflex_master_kinematics.core.jacobian import entries_of, jacobian_rcm_world
+from sinaflex_master_kinematics.core.jacobian import entries_of, jacobian_rcm_base
 
 from kin_helpers import random_q
 
@@ -29,7 +29,7 @@ def arrowhead_matrix(h1, h3, d, b1, b3):
 
 def test_the_rcm_gram_has_the_structural_zeros(model, rng):
     q = random_q(rng, 5000)
-    J = jacobian_rcm_world(model, q)
+    J = jacobian_rcm_base(model, q)
     G = np.swapaxes(J, 1, 2) @ J
     for i, j in ((0, 1), (0, 2), (1, 3), (1, 4), (1, 5), (3, 4), (4, 5)):
         assert np.abs(G[:, i, j]).max() < 1e-15, (i, j)
@@ -43,13 +43,13 @@ def test_the_rcm_gram_has_the_structural_zeros(model, rng):
 def test_the_ee_jacobian_does_not_have_that_structure(model, rng):
     # The fast path is for the RCM only: the EE point's gimbal columns move it.
     st = evaluate(model, random_q(rng, 10))
-    G = np.swapaxes(st.jacobian_ee_world, 1, 2) @ st.jacobian_ee_world
+    G = np.swapaxes(st.jacobian_ee_base, 1, 2) @ st.jacobian_ee_base
     assert np.abs(G[:, 1, 3:]).max() > 1e-3
 
 
 def test_schur_inertia_counts_the_eigenvalues_beyond_a_shift(model, rng):
     # The certificate's premise (Haynsworth): #eig(G) > x = #(d > x) + #eig(S(x)) > 0.
-    J = jacobian_rcm_world(model, random_q(rng, 3000))
+    J = jacobian_rcm_base(model, random_q(rng, 3000))
     parts = rcm_gram_arrowhead(entries_of(J))
     eig = np.linalg.eigvalsh(arrowhead_matrix(*parts))
     arrow = _Arrowhead.from_border(*parts)
@@ -63,7 +63,7 @@ def test_schur_inertia_counts_the_eigenvalues_beyond_a_shift(model, rng):
 def test_extreme_eigenvalues_match_lapack_where_certified(model, rng):
     q = np.concatenate([random_q(rng, 20000),
                         rng.uniform(*model.geometry.limits_array(), size=(20000, 6))])
-    J = jacobian_rcm_world(model, q)
+    J = jacobian_rcm_base(model, q)
     # The caller's upper bound (Weyl): the largest eigenvalues of the two 3-row blocks.
     upper = sum(np.linalg.eigvalsh(b @ np.swapaxes(b, 1, 2))[:, -1]
                 for b in (J[:, :3], J[:, 3:]))
@@ -80,7 +80,7 @@ def test_batched_rcm_indices_equal_lapack_within_the_gram_bound(model, rng):
     q = np.concatenate([random_q(rng, 20000),
                         rng.uniform(*model.geometry.limits_array(), size=(20000, 6))])
     st = evaluate(model, q)
-    sv = singular_values(st.jacobian_rcm_world)
+    sv = singular_values(st.jacobian_rcm_base)
     idx = st.indices
     cond = sv[:, 0] / sv[:, -1]
     assert np.all(np.isfinite(idx.manipulability))
@@ -88,7 +88,7 @@ def test_batched_rcm_indices_equal_lapack_within_the_gram_bound(model, rng):
     # A Gram matrix squares the condition: sigma_min's relative error grows as eps cond^2.
     assert (np.abs(idx.sigma_min / sv[:, -1] - 1) / (EPS * cond ** 2)).max() < 50
     assert np.allclose(idx.yoshikawa, np.prod(sv, axis=1), rtol=1e-9, atol=0)
-    ref = dexterity_indices(st.jacobian_rcm_world)      # the LAPACK path (J J^T)
+    ref = dexterity_indices(st.jacobian_rcm_base)      # the LAPACK path (J J^T)
     assert (np.abs(idx.manipulability / ref.manipulability - 1) / (EPS * cond ** 2)).max() < 50
 
 
@@ -104,7 +104,7 @@ def test_singular_configurations_fall_back_and_stay_exact(model, what):
         q[:, 2] = 1.0
         q[:, 1] = np.arcsin(-model.rcm_distance_m * np.cos(1.0) / model.upper_arm_length_m)
     st = evaluate(model, q)
-    ref = dexterity_indices(st.jacobian_rcm_world)
+    ref = dexterity_indices(st.jacobian_rcm_base)
     assert np.all(np.isfinite(st.indices.manipulability))
     # An exact singularity reads ~sqrt(eps) instead of 0 through a Gram matrix (both paths).
     assert np.allclose(st.indices.manipulability, ref.manipulability, rtol=1e-6, atol=1e-7)
@@ -126,7 +126,7 @@ def test_uncertified_rows_are_computed_by_lapack(model, rng, monkeypatch):
 
 def test_too_few_steps_are_not_certified(model, rng):
     # The certificate must reject values that have not converged.
-    J = jacobian_rcm_world(model, random_q(rng, 2000))
+    J = jacobian_rcm_base(model, random_q(rng, 2000))
     lmin, lmax, ok = arrowhead_extreme_eigenvalues(*rcm_gram_arrowhead(entries_of(J)),
                                                    steps=(0, 0))
     eig = np.linalg.eigvalsh(np.swapaxes(J, 1, 2) @ J)
@@ -144,7 +144,7 @@ def test_rcm_translational_index_is_exact_where_the_3x3_closed_form_is_not(model
     q[-1, 2] = 1.0                                        # RCM on the theta1 axis
     q[-1, 1] = np.arcsin(-model.rcm_distance_m * np.cos(1.0) / model.upper_arm_length_m)
     st = evaluate(model, q)
-    sv = np.linalg.svd(st.jacobian_rcm_world[:, :3, :3], compute_uv=False)
+    sv = np.linalg.svd(st.jacobian_rcm_base[:, :3, :3], compute_uv=False)
     ref = sv[:, -1] / sv[:, 0]
     got = st.indices.translational_inverse_condition
     assert np.allclose(got, ref, rtol=1e-13, atol=1e-15)
@@ -156,7 +156,7 @@ def test_rcm_translational_index_is_exact_where_the_3x3_closed_form_is_not(model
 
 @pytest.mark.parametrize('dtype', [np.float32, np.float64])
 def test_generated_steps_equal_the_methods_bit_for_bit(model, rng, dtype):
-    J = jacobian_rcm_world(model, random_q(rng, 2000))
+    J = jacobian_rcm_base(model, random_q(rng, 2000))
     arrow = _Arrowhead.from_border(*rcm_gram_arrowhead(entries_of(J))).astype(dtype)
     for x in (arrow.h1 * 3.0, arrow.h1 * 0.5, -1e-9 * arrow.h3):
         x = x.astype(dtype)

@@ -33,19 +33,19 @@ def test_pose_and_jacobian_arrays(state):
     o = ps.pose.orientation
     assert np.allclose(rotation_from_quaternion([o.x, o.y, o.z, o.w]), state.R_base_ee,
                        atol=1e-15)
-    arr = conversions.jacobian_array(state.jacobian_rcm_world)
+    arr = conversions.jacobian_array(state.jacobian_rcm_base)
     assert [d.label for d in arr.layout.dim] == [conversions.JACOBIAN_ROWS,
                                                  conversions.JACOBIAN_COLS]
-    assert np.array_equal(conversions.jacobian_from_array(arr), state.jacobian_rcm_world)
-    assert arr.data[1] == state.jacobian_rcm_world[0, 1]          # row-major
+    assert np.array_equal(conversions.jacobian_from_array(arr), state.jacobian_rcm_base)
+    assert arr.data[1] == state.jacobian_rcm_base[0, 1]          # row-major
 
 
 def test_handle_kinematics_message(state, model):
     header = Header(frame_id='console_base', stamp=conversions.ns_to_stamp(42))
     m = conversions.handle_kinematics(header, model.name, state, 0.2, True)
     assert m.handle == model.name and m.near_singular and m.gripper_position == 0.2
-    assert np.array_equal(np.asarray(m.jacobian).reshape(6, 6), state.jacobian_rcm_world)
-    assert np.array_equal(np.asarray(m.jacobian_ee).reshape(6, 6), state.jacobian_ee_world)
+    assert np.array_equal(np.asarray(m.jacobian).reshape(6, 6), state.jacobian_rcm_base)
+    assert np.array_equal(np.asarray(m.jacobian_ee).reshape(6, 6), state.jacobian_ee_base)
     assert np.array_equal(np.asarray(m.joint_positions), state.q)
     assert m.manipulability == float(state.indices.manipulability)
     assert m.jacobian_point == 'rcm' and m.jacobian_frame == 'console_base'

@@ -9,7 +9,7 @@ from sinaflex_master_kinematics.core.dexterity import (ARRAY_MATH, FLOAT_MATH, d
                                                        gram_singular_values, singular_values,
                                                        sym3_eigenvalues)
 from sinaflex_master_kinematics.core.evaluation import evaluate
-from sinaflex_master_kinematics.core.jacobian import jacobian_rcm_world
+from sinaflex_master_kinematics.core.jacobian import jacobian_rcm_base
 
 from kin_helpers import random_orthogonal, random_q
 
@@ -108,7 +108,7 @@ def test_yoshikawa_closed_form_of_the_handle(model, rng):
     assert np.allclose(st.indices.yoshikawa, expected, rtol=1e-9)
     # Translational singular values: |reach| (theta1 swings the RCM sideways) and the 2x2
     # in-plane block of theta2, theta3.
-    sv = np.linalg.svd(jacobian_rcm_world(model, q)[:, :3, :3], compute_uv=False)
+    sv = np.linalg.svd(jacobian_rcm_base(model, q)[:, :3, :3], compute_uv=False)
     assert np.allclose(np.prod(sv, axis=1), reach * g.upper_arm_length_m * g.rcm_distance_m
                        * np.abs(np.cos(q[:, 1] - q[:, 2])), rtol=1e-9)
     assert np.allclose(np.min(np.abs(sv - reach[:, None]), axis=1), 0.0, atol=1e-12)

@@ -3,9 +3,9 @@
 import numpy as np
 
 from sinaflex_master_kinematics.core.evaluation import evaluate
-from sinaflex_master_kinematics.core.jacobian import (homogeneous_and_lmatrix, jacobian_ee_world,
+from sinaflex_master_kinematics.core.jacobian import (homogeneous_and_lmatrix, jacobian_ee_base,
                                                       jacobian_in_ee_frame, jacobian_lmatrix,
-                                                      jacobian_rcm_world, shift_reference_point)
+                                                      jacobian_rcm_base, shift_reference_point)
 from sinaflex_master_kinematics.core.kinematics import forward_kinematics
 
 from kin_helpers import random_q, vee
@@ -33,19 +33,19 @@ def finite_difference_jacobians(model, q, h=H_STEP):
 def test_geometric_rcm_jacobian_matches_finite_differences(model, rng):
     q = random_q(rng, 400)
     fd_rcm, _ = finite_difference_jacobians(model, q)
-    assert np.abs(jacobian_rcm_world(model, q) - fd_rcm).max() < 1e-6
+    assert np.abs(jacobian_rcm_base(model, q) - fd_rcm).max() < 1e-6
 
 
 def test_ee_jacobian_matches_finite_differences(model, rng):
     q = random_q(rng, 400)
     _, fd_ee = finite_difference_jacobians(model, q)
-    assert np.abs(jacobian_ee_world(model, q) - fd_ee).max() < 1e-6
+    assert np.abs(jacobian_ee_base(model, q) - fd_ee).max() < 1e-6
 
 
 def test_lmatrix_method_equals_geometric_and_finite_differences(model, rng):
     q = random_q(rng, 400)
     j_l = jacobian_lmatrix(model, q)
-    assert np.abs(j_l - jacobian_rcm_world(model, q)).max() < 1e-13
+    assert np.abs(j_l - jacobian_rcm_base(model, q)).max() < 1e-13
     fd_rcm, _ = finite_difference_jacobians(model, q)
     assert np.abs(j_l - fd_rcm).max() < 1e-6
 
@@ -65,7 +65,7 @@ def test_lmatrix_blocks_are_derivatives_of_h(model, rng):
 
 def test_paper_layout(model, rng):
     q = random_q(rng, 100)
-    J = jacobian_rcm_world(model, q)
+    J = jacobian_rcm_base(model, q)
     assert (J[:, :3, 3:] == 0.0).all()            # the gimbal does not move the RCM (eq 8)
     assert (J[:, 3:, 1] == 0.0).all()             # theta2 leaves the orientation unchanged
     norms = np.linalg.norm(J[:, 3:, [0, 2, 3, 4, 5]], axis=1)
@@ -74,13 +74,13 @@ def test_paper_layout(model, rng):
 
 def test_scalar_path_equals_batch(model, rng):
     q = random_q(rng, 60)
-    jr, je = jacobian_rcm_world(model, q), jacobian_ee_world(model, q)
+    jr, je = jacobian_rcm_base(model, q), jacobian_ee_base(model, q)
     for i in range(0, 60, 5):
-        assert np.array_equal(jacobian_rcm_world(model, q[i]), jr[i])
-        assert np.allclose(jacobian_ee_world(model, q[i]), je[i], atol=1e-15, rtol=0)
+        assert np.array_equal(jacobian_rcm_base(model, q[i]), jr[i])
+        assert np.allclose(jacobian_ee_base(model, q[i]), je[i], atol=1e-15, rtol=0)
     st = evaluate(model, q)
-    assert np.array_equal(st.jacobian_rcm_world, jr)
-    assert np.allclose(st.jacobian_ee_world, je, atol=1e-15, rtol=0)
+    assert np.array_equal(st.jacobian_rcm_base, jr)
+    assert np.allclose(st.jacobian_ee_base, je, atol=1e-15, rtol=0)
 
 
 def test_body_jacobian_gives_body_velocities(model, rng):
@@ -89,7 +89,7 @@ def test_body_jacobian_gives_body_velocities(model, rng):
     fk = forward_kinematics(model, q)
     fd_rcm, fd_ee = finite_difference_jacobians(model, q)
     Rt = np.swapaxes(fk.R_base_ee, 1, 2)
-    body_rcm = jacobian_in_ee_frame(jacobian_rcm_world(model, q), fk.R_base_ee)
+    body_rcm = jacobian_in_ee_frame(jacobian_rcm_base(model, q), fk.R_base_ee)
     assert np.abs(body_rcm[:, :3] - Rt @ fd_rcm[:, :3]).max() < 1e-6
     assert np.abs(body_rcm[:, 3:] - Rt @ fd_rcm[:, 3:]).max() < 1e-6
     # Body angular velocity is also vee(R^T dR) directly.
@@ -99,7 +99,7 @@ def test_body_jacobian_gives_body_velocities(model, rng):
         dR = (forward_kinematics(model, q + dq).R_base_ee
               - forward_kinematics(model, q - dq).R_base_ee) / (2 * H_STEP)
         assert np.abs(vee(Rt @ dR) - body_rcm[:, 3:, i]).max() < 1e-6
-    body_ee = jacobian_in_ee_frame(jacobian_ee_world(model, q), fk.R_base_ee)
+    body_ee = jacobian_in_ee_frame(jacobian_ee_base(model, q), fk.R_base_ee)
     assert np.abs(body_ee[:, :3] - Rt @ fd_ee[:, :3]).max() < 1e-6
 
 

@@ -23,12 +23,12 @@ def test_fk_json_has_the_documented_fields_at_full_precision(geometry):
     assert code == 0
     d = json.loads(text)
     for key in ('rotation_base_ee', 'position_rcm_m', 'position_ee_m', 'jacobian',
-                'jacobian_ee_world', 'condition_number', 'manipulability', 'within_limits'):
+                'jacobian_ee_base', 'condition_number', 'manipulability', 'within_limits'):
         assert key in d
     st = evaluate(HandleModel.from_geometry(geometry, 'right'), np.array(q))
     # Bit-for-bit: JSON keeps every digit of a double.
-    assert np.array_equal(np.array(d['jacobian']), st.jacobian_rcm_world)
-    assert np.array_equal(np.array(d['jacobian_ee_world']), st.jacobian_ee_world)
+    assert np.array_equal(np.array(d['jacobian']), st.jacobian_rcm_base)
+    assert np.array_equal(np.array(d['jacobian_ee_base']), st.jacobian_ee_base)
     assert np.array_equal(np.array(d['position_ee_m']), st.p_base_ee_m)
     assert np.array_equal(np.array(d['rotation_base_ee']), st.R_base_ee)
     assert d['manipulability'] == float(st.indices.manipulability)

@@ -27,11 +27,11 @@ def interpreted(model, q, index_point, length, ee_jacobian):
     closed = closed_form_indices(j_idx, FLOAT_MATH, index_point == 'rcm')
     trans, rot, yoshikawa, t_ic, r_ic = closed
     out = {'R_base_ee': r, 'p_base_rcm_m': p_rcm, 'p_base_ee_m': p_ee,
-           'jacobian_rcm_world': j_rcm, 'translational': trans, 'rotational': rot,
+           'jacobian_rcm_base': j_rcm, 'translational': trans, 'rotational': rot,
            'yoshikawa': (math.nan if yoshikawa is None else yoshikawa,),
            'translational_inverse_condition': (t_ic,), 'rotational_inverse_condition': (r_ic,)}
     if ee_jacobian or index_point == 'ee':
-        out['jacobian_ee_world'] = j_ee
+        out['jacobian_ee_base'] = j_ee
     if length != 1.0 or index_point == 'ee':
         out['index_jacobian'] = j_idx
     return out
@@ -71,14 +71,14 @@ def test_batch_program_equals_the_interpreted_formulas_on_arrays(model, rng, ind
             'translational': trans, 'rotational': rot,
             'translational_inverse_condition': (t_ic,), 'rotational_inverse_condition': (r_ic,)}
     if keep:
-        want.update(jacobian_rcm_world=j_rcm, jacobian_ee_world=j_ee)
+        want.update(jacobian_rcm_base=j_rcm, jacobian_ee_base=j_ee)
     if index_point == 'rcm':
         want['yoshikawa'] = (yoshikawa,)
         h1, h3, d, b1, b3 = rcm_gram_arrowhead(j_idx)
         want['arrowhead'] = (h1, h3, *d, *b1[1:], *b3)
     else:
         want['index_jacobian'] = j_idx
-        want['jacobian_ee_world'] = j_ee
+        want['jacobian_ee_base'] = j_ee
     assert set(want) <= set(program.layout)
     for name, values in want.items():
         got = np.array(program.group(out, name))
@@ -103,8 +103,8 @@ def test_evaluate_one_configuration_matches_the_batch(model, rng):
         # Poses and Jacobians are the same operations on floats and on arrays.
         np.testing.assert_array_equal(one.R_base_ee, batch.R_base_ee[i])
         np.testing.assert_array_equal(one.p_base_ee_m, batch.p_base_ee_m[i])
-        np.testing.assert_array_equal(one.jacobian_rcm_world, batch.jacobian_rcm_world[i])
-        np.testing.assert_array_equal(one.jacobian_ee_world, batch.jacobian_ee_world[i])
+        np.testing.assert_array_equal(one.jacobian_rcm_base, batch.jacobian_rcm_base[i])
+        np.testing.assert_array_equal(one.jacobian_ee_base, batch.jacobian_ee_base[i])
         # The 6x6 extremes: LAPACK here, the certified arrowhead solver there.
         assert one.indices.sigma_max == pytest.approx(batch.indices.sigma_max[i], rel=1e-11)
         assert one.indices.manipulability == pytest.approx(batch.indices.manipulability[i],

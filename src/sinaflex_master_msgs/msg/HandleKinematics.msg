@@ -23,7 +23,7 @@ float64 gripper_position        # [rad] gripper opening, NaN-free; 0 when the dr
 geometry_msgs/Pose rcm_pose     # pose of the rcm frame in the base frame [m]
 geometry_msgs/Pose ee_pose      # pose of the ee frame in the base frame [m]
 
-# Paper eq (8): Jacobian of the RCM point, base-frame axes (world-aligned). The upper-right
+# Paper eq (8): Jacobian of the RCM point, base-frame axes. The upper-right
 # 3x3 block is zero (the gimbal does not move the RCM).
 float64[36] jacobian            # row-major, see layout above
 string jacobian_point           # JACOBIAN_POINT_RCM

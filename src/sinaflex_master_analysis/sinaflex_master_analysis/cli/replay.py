@@ -238,7 +238,7 @@ def _row(state, k):
                                   for f in DexterityIndices.__dataclass_fields__})
     return replace(state, q=state.q[k], R_base_ee=state.R_base_ee[k],
                    p_base_rcm_m=state.p_base_rcm_m[k], p_base_ee_m=state.p_base_ee_m[k],
-                   jacobian_rcm_world=state.jacobian_rcm_world[k],
-                   jacobian_ee_world=state.jacobian_ee_world[k], indices=one_idx,
+                   jacobian_rcm_base=state.jacobian_rcm_base[k],
+                   jacobian_ee_base=state.jacobian_ee_base[k], indices=one_idx,
                    within_limits=bool(state.within_limits[k]),
                    interference_free=bool(state.interference_free[k]))

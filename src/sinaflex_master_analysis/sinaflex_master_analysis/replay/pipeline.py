@@ -565,7 +565,7 @@ def compare_recorded(model, hr: HandleReplay, records, characteristic_length_m=1
             for key, diff in (
                     ('joint_positions', np.asarray(m.joint_positions) - hr.q[i]),
                     ('jacobian', np.asarray(m.jacobian).reshape(6, 6)
-                     - st.jacobian_rcm_world[k]),
+                     - st.jacobian_rcm_base[k]),
                     ('manipulability', m.manipulability - hr.indices['manipulability'][i]),
                     ('position_ee_m', np.array([p.x, p.y, p.z]) - hr.p_ee_m[i])):
                 worst[key] = max(worst[key], float(np.abs(diff).max()))

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from sinaflex_master_kinematics.core import dexterity
-from sinaflex_master_kinematics.core.jacobian import jacobian_rcm_world
+from sinaflex_master_kinematics.core.jacobian import jacobian_rcm_base
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 ANALYTIC_BOUND = math.sqrt(math.sqrt(2.0) - 1.0)
@@ -62,7 +62,7 @@ def handle_jacobian(x, template: HandleModel) -> np.ndarray:
     model = HandleModel(template.name, template.geometry, False, math.exp(log_l1),
                         math.exp(log_lr), template.r_ee_m, template.shoulder_offset_m,
                         mount, False)
-    return jacobian_rcm_world(model, np.array([0.0, t2, t3, yaw, pitch, 0.0]))
+    return jacobian_rcm_base(model, np.array([0.0, t2, t3, yaw, pitch, 0.0]))
 
 
 def inverse_condition(J) -> float:

@@ -37,8 +37,8 @@ class HandleState:
     R_base_ee: np.ndarray           # (..., 3, 3)
     p_base_rcm_m: np.ndarray        # (..., 3) [m]
     p_base_ee_m: np.ndarray         # (..., 3) [m]
-    jacobian_rcm_world: Optional[np.ndarray]   # (..., 6, 6), paper eq (8); None if not kept
-    jacobian_ee_world: Optional[np.ndarray]    # (..., 6, 6); None if not kept
+    jacobian_rcm_base: Optional[np.ndarray]   # (..., 6, 6), paper eq (8); None if not kept
+    jacobian_ee_base: Optional[np.ndarray]    # (..., 6, 6); None if not kept
     indices: DexterityIndices       # of the Jacobian at `index_point`
     index_point: str                # 'rcm' (the paper's) or 'ee'
     within_limits: np.ndarray       # (...,) bool
@@ -66,8 +66,8 @@ def _evaluate_one(model, values, index_point, characteristic_length_m, ee_jacobi
     sl = program.slices
     R, p_rcm, p_ee = flat[sl['R_base_ee']].reshape(3, 3), flat[sl['p_base_rcm_m']], \
         flat[sl['p_base_ee_m']]
-    j_rcm = flat[sl['jacobian_rcm_world']].reshape(6, 6)
-    j_ee = flat[sl['jacobian_ee_world']].reshape(6, 6) if program.ee_jacobian else None
+    j_rcm = flat[sl['jacobian_rcm_base']].reshape(6, 6)
+    j_ee = flat[sl['jacobian_ee_base']].reshape(6, 6) if program.ee_jacobian else None
     idx = indices_of_one(program.closed_forms(out),
                          flat[program.index_jacobian].reshape(6, 6), characteristic_length_m)
     return R, p_rcm, p_ee, j_rcm, j_ee, idx
@@ -97,8 +97,8 @@ def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian,
     c, s = joint_trig(q)
     out = program(c, s)
     group = program.group
-    for name, d in zip(('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'jacobian_rcm_world',
-                        'jacobian_ee_world'), dest):
+    for name, d in zip(('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'jacobian_rcm_base',
+                        'jacobian_ee_base'), dest):
         if d is not None:
             _scatter(group(out, name), d)
     closed = program.closed_forms(out)
@@ -125,7 +125,7 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     Jacobian is not finite (which finite joints cannot cause).
 
     ``keep_jacobians=False`` drops the (N, 6, 6) arrays (a 5 M-point sweep would need 2.9 GB
-    for them); ``ee_jacobian=False`` skips the EE-point Jacobian (``jacobian_ee_world`` is
+    for them); ``ee_jacobian=False`` skips the EE-point Jacobian (``jacobian_ee_base`` is
     then None); ``progress(n)`` is called after each chunk of n configurations.
     """
     if index_point not in JACOBIAN_POINTS:

@@ -1,7 +1,10 @@
-"""Load and validate the handle geometry (YAML) into frozen dataclasses.
+"""Load and validate the console's geometry (YAML) into frozen dataclasses.
 
-The geometry is the *model* (Pinocchio's model/data split): constant, validated once, shared by
-the node, the CLI and the analysis tools. Every length is in metres and every angle in radians.
+:class:`ConsoleGeometry` holds the console's design values as the YAML gives them (links,
+mounting, limits, transmissions, which handles are mirrored): constant, validated once, shared by
+the node, the CLI and the analysis tools. One handle's chain, the model the formulas read, is
+``core.kinematics.HandleModel`` (built from it). Every length is in metres and every angle in
+radians.
 """
 
 from dataclasses import dataclass, field
@@ -46,8 +49,8 @@ class Transmission:
 
 
 @dataclass(frozen=True)
-class Geometry:
-    """All constants of the handle model. See config/geometry.yaml and docs/kinematics.md."""
+class ConsoleGeometry:
+    """The console's design values, both handles. See config/geometry.yaml, docs/kinematics.md."""
 
     shoulder_offset_m: Tuple[float, float, float]
     upper_arm_length_m: float
@@ -130,7 +133,7 @@ def default_geometry_path() -> str:
                         'config', 'geometry.yaml')
 
 
-def load_geometry(path: Optional[str] = None) -> Geometry:
+def load_geometry(path: Optional[str] = None) -> ConsoleGeometry:
     """Load and validate a geometry YAML file (the installed default when ``path`` is None)."""
     path = path or default_geometry_path()
     try:
@@ -212,8 +215,8 @@ def _transmissions(table, joints, where):
     return out
 
 
-def validate_geometry(data, source: Optional[str] = None) -> Geometry:
-    """Validate a geometry mapping (the YAML's layout) and return a :class:`Geometry`."""
+def validate_geometry(data, source: Optional[str] = None) -> ConsoleGeometry:
+    """Validate a geometry mapping (the YAML's layout) and return a :class:`ConsoleGeometry`."""
     _check_keys(data, ('format_version', 'links', 'mounting', 'joint_limits_rad',
                        'interference', 'transmissions', 'handles'), 'geometry')
     if data['format_version'] != FORMAT_VERSION:
@@ -250,7 +253,7 @@ def validate_geometry(data, source: Optional[str] = None) -> Geometry:
             if not isinstance(handles[h]['mirrored'], bool):
                 raise GeometryError(f'handles.{h}.mirrored: expected true or false')
             mirrored[h] = handles[h]['mirrored']
-    return Geometry(
+    return ConsoleGeometry(
         shoulder_offset_m=_vector(links['shoulder_offset_m'], 'links.shoulder_offset_m', 3),
         upper_arm_length_m=lengths['upper_arm_length_m'],
         forearm_length_m=lengths['forearm_length_m'],
@@ -268,7 +271,7 @@ def validate_geometry(data, source: Optional[str] = None) -> Geometry:
     )
 
 
-def set_value(geometry: Geometry, dotted_key: str, value: float) -> Geometry:
+def set_value(geometry: ConsoleGeometry, dotted_key: str, value: float) -> ConsoleGeometry:
     """Return a validated copy with one numeric value changed, addressed as in the YAML.
 
     Examples: ``links.upper_arm_length_m``, ``joint_limits_rad.theta2.1``,

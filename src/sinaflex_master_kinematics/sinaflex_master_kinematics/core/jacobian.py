@@ -3,9 +3,9 @@
 Layout everywhere (paper eq 8): 6x6, rows [vx vy vz wx wy wz] (linear velocity of the reference
 point [m/s], then angular velocity [rad/s]), columns [theta1 theta2 theta3 yaw pitch roll].
 
-- ``jacobian_rcm_world``: the geometric Jacobian at the RCM, base-frame axes (the paper's J).
+- ``jacobian_rcm_base``: the geometric Jacobian at the RCM, base-frame axes (the paper's J).
   Its upper-right 3x3 block is zero: the gimbal does not move the RCM.
-- ``jacobian_ee_world``: the same for the EE point (shifted by r = p_ee - p_rcm).
+- ``jacobian_ee_base``: the same for the EE point (shifted by r = p_ee - p_rcm).
 - ``jacobian_in_ee_frame``: either of them with rows expressed in the ee frame ("body").
 - ``jacobian_lmatrix``: the paper's method (eqs 9-11, Chembrammel & Kesavadas 2019), an
   independent computation from derivatives of the homogeneous transform; slow, for checks.
@@ -21,7 +21,7 @@ from sinaflex_master_kinematics.core.kinematics import (HandleModel, M_GIMBAL, a
 
 
 def rcm_jacobian_entries(model: HandleModel, c, s, b=None, g=None):
-    """36 row-major entries of ``jacobian_rcm_world`` (mirroring applied).
+    """36 row-major entries of ``jacobian_rcm_base`` (mirroring applied).
 
     ``b`` = R_base_0g and ``g`` = R_0g_ee entries, when the caller already has them.
     """
@@ -57,7 +57,7 @@ def rcm_jacobian_entries(model: HandleModel, c, s, b=None, g=None):
             *[a[0] for a in ang], *[a[1] for a in ang], *[a[2] for a in ang])
 
 
-def jacobian_rcm_world(model: HandleModel, q) -> np.ndarray:
+def jacobian_rcm_base(model: HandleModel, q) -> np.ndarray:
     """Geometric Jacobian at the RCM, base-frame axes (paper eq 8), shape (..., 6, 6)."""
     q = as_joint_array(q)
     c, s = joint_trig(q)
@@ -92,12 +92,12 @@ def entries_of(matrix):
 
 
 def shift_reference_point(jacobian, r_m) -> np.ndarray:
-    """Jacobian of the point ``p + r`` from that of ``p`` (world axes), (..., 6, 6)."""
+    """Jacobian of the point ``p + r`` from that of ``p`` (base axes), (..., 6, 6)."""
     r = np.asarray(r_m, dtype=float)
     return assemble(shift_entries(entries_of(jacobian), entries_of(r[..., None])), (6, 6))
 
 
-def jacobian_ee_world(model: HandleModel, q) -> np.ndarray:
+def jacobian_ee_base(model: HandleModel, q) -> np.ndarray:
     """Geometric Jacobian at the EE point (where the hand is), base-frame axes."""
     q = as_joint_array(q)
     c, s = joint_trig(q)
@@ -106,7 +106,7 @@ def jacobian_ee_world(model: HandleModel, q) -> np.ndarray:
 
 
 def jacobian_in_ee_frame(jacobian, R_base_ee) -> np.ndarray:
-    """Rows of a world-axes Jacobian re-expressed in the ee frame (body axes)."""
+    """Rows of a base-axes Jacobian re-expressed in the ee frame (body axes)."""
     jac = np.asarray(jacobian, dtype=float)
     rt = np.swapaxes(np.asarray(R_base_ee, dtype=float), -1, -2)
     return np.concatenate([rt @ jac[..., :3, :], rt @ jac[..., 3:, :]], axis=-2)

@@ -24,7 +24,8 @@ import operator
 
 import numpy as np
 
-from sinaflex_master_kinematics.core.geometry import Geometry, HANDLE_NAMES, KINEMATIC_JOINTS
+from sinaflex_master_kinematics.core.geometry import (ConsoleGeometry, HANDLE_NAMES,
+                                                      KINEMATIC_JOINTS)
 
 # (x, y, z) -> (z, x, y): the gimbal's roll axis is the pitch frame's y axis.
 M_GIMBAL = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0))
@@ -32,10 +33,10 @@ M_GIMBAL = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0))
 
 @dataclass(frozen=True)
 class HandleModel:
-    """Constants of one handle's chain, precomputed from a :class:`Geometry`."""
+    """One handle's chain constants (the model ``evaluate`` reads), from a ConsoleGeometry."""
 
     name: str
-    geometry: Geometry
+    geometry: ConsoleGeometry
     mirrored: bool
     upper_arm_length_m: float
     rcm_distance_m: float
@@ -45,7 +46,7 @@ class HandleModel:
     mount_is_identity: bool
 
     @classmethod
-    def from_geometry(cls, geometry: Geometry, handle: str) -> 'HandleModel':
+    def from_geometry(cls, geometry: ConsoleGeometry, handle: str) -> 'HandleModel':
         """Build the model of ``handle`` ('left' or 'right') from a validated geometry."""
         if handle not in geometry.mirrored:
             known = ', '.join(geometry.handles)
@@ -57,7 +58,7 @@ class HandleModel:
                    mount, all(abs(a - b) < 1e-15 for a, b in zip(mount, identity)))
 
 
-def handle_models(geometry: Geometry) -> dict:
+def handle_models(geometry: ConsoleGeometry) -> dict:
     """Return {handle name: HandleModel} for every handle the geometry defines."""
     return {h: HandleModel.from_geometry(geometry, h) for h in HANDLE_NAMES
             if h in geometry.mirrored}
@@ -298,20 +299,20 @@ def rotation_from_quaternion(quat) -> np.ndarray:
         axis=-2)
 
 
-def interference_free_values(geometry: Geometry, values) -> bool:
+def interference_free_values(geometry: ConsoleGeometry, values) -> bool:
     """:func:`interference_free` of one configuration given as 6 floats."""
     lo, hi = geometry.theta2_minus_theta3_rad
     return lo <= values[1] - values[2] <= hi
 
 
-def within_limits_values(geometry: Geometry, values) -> bool:
+def within_limits_values(geometry: ConsoleGeometry, values) -> bool:
     """:func:`within_limits` of one configuration given as 6 floats."""
     lower, upper = geometry.limits_array(KINEMATIC_JOINTS)
     # map over C comparisons: no generator frame on the 1 kHz path.
     return all(map(operator.le, lower, values)) and all(map(operator.le, values, upper))
 
 
-def interference_free(geometry: Geometry, q) -> np.ndarray:
+def interference_free(geometry: ConsoleGeometry, q) -> np.ndarray:
     """True where the semi-parallelogram's theta2 - theta3 rule holds (bool, shape (...,))."""
     if isinstance(q, np.ndarray) and q.ndim == 1:
         return interference_free_values(geometry, q.tolist())
@@ -321,7 +322,7 @@ def interference_free(geometry: Geometry, q) -> np.ndarray:
     return (d >= lo) & (d <= hi)
 
 
-def within_limits(geometry: Geometry, q) -> np.ndarray:
+def within_limits(geometry: ConsoleGeometry, q) -> np.ndarray:
     """True where every joint of q (shape (6,) or (N, 6)) lies within its limits (bool)."""
     if isinstance(q, np.ndarray) and q.ndim == 1:
         return within_limits_values(geometry, q.tolist())

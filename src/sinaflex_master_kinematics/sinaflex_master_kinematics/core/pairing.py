@@ -16,7 +16,7 @@ from typing import Dict, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
-from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS, Geometry
+from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS, ConsoleGeometry
 
 # Rejection reasons (the keys of the diagnostics' counters).
 NON_FINITE = 'non_finite_position'
@@ -109,7 +109,7 @@ def _name_plan(stream, names, joint_names):
     return plan
 
 
-def validate_sample(geometry: Geometry, stream: str, stamp_ns: int, names: Sequence[str],
+def validate_sample(geometry: ConsoleGeometry, stream: str, stamp_ns: int, names: Sequence[str],
                     positions: Sequence[float], joint_names: Optional[Dict[str, str]] = None):
     """A StreamSample, or a Rejection naming what is wrong.
 
@@ -135,7 +135,7 @@ def validate_sample(geometry: Geometry, stream: str, stamp_ns: int, names: Seque
     return new_stream_sample((stream, int(stamp_ns), tuple(joints), notes))
 
 
-def validate_samples(geometry: Geometry, stream: str, stamps_ns, names: Sequence[str],
+def validate_samples(geometry: ConsoleGeometry, stream: str, stamps_ns, names: Sequence[str],
                      positions, joint_names: Optional[Dict[str, str]] = None):
     """:func:`validate_sample` for many samples that share one name list (a recording):
     the same rules, in the same order, vectorised. ``positions`` is (N, len(names)).

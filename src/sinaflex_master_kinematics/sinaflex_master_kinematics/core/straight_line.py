@@ -32,9 +32,9 @@ def _handle_groups(model, c, s, xp, index_point, length, ee_jacobian, rcm_jacobi
     trans, rot, yoshikawa, trans_ic, rot_ic = closed_form_indices(j_idx, xp, rcm)
     groups = [('R_base_ee', r), ('p_base_rcm_m', p_rcm), ('p_base_ee_m', p_ee)]
     if rcm_jacobian:
-        groups.append(('jacobian_rcm_world', j_rcm))
+        groups.append(('jacobian_rcm_base', j_rcm))
     if ee_jacobian:
-        groups.append(('jacobian_ee_world', j_ee))
+        groups.append(('jacobian_ee_base', j_ee))
     if index_jacobian:
         groups.append(('index_jacobian', j_idx))
     groups += [('translational', trans), ('rotational', rot),
@@ -72,7 +72,7 @@ class ScalarProgram(_Program):
 
     ``program(q0, ..., q5)`` returns a flat tuple of floats laid out by ``layout``:
     ``R_base_ee`` (9, row-major), ``p_base_rcm_m``, ``p_base_ee_m`` (3 each),
-    ``jacobian_rcm_world`` (36), ``jacobian_ee_world`` (36, if traced with it),
+    ``jacobian_rcm_base`` (36), ``jacobian_ee_base`` (36, if traced with it),
     ``index_jacobian`` (36: the Jacobian the indices are of, linear rows divided by the
     characteristic length; only when that is not the RCM Jacobian itself), the (largest,
     smallest) eigenvalues of the translational and rotational 3-row blocks, Yoshikawa's
@@ -97,9 +97,9 @@ class ScalarProgram(_Program):
         # The matrices and vectors come first (one array for them all); then the closed forms.
         self.n_arrays = self._closed_at
         self.slices = {name: slice(*layout[name]) for name in
-                       ('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'jacobian_rcm_world',
-                        'jacobian_ee_world') if name in layout}
-        index = 'index_jacobian' if scaled else 'jacobian_rcm_world'
+                       ('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'jacobian_rcm_base',
+                        'jacobian_ee_base') if name in layout}
+        index = 'index_jacobian' if scaled else 'jacobian_rcm_base'
         self.index_jacobian = slice(*layout[index])
 
     def __call__(self, q0, q1, q2, q3, q4, q5):
@@ -110,8 +110,8 @@ class BatchProgram(_Program):
     """The same groups for a batch, as one generated numpy function of the joints' cosines
     and sines (12 arrays (N,)): ``program(c0, ..., c5, s0, ..., s5)``.
 
-    Groups as :class:`ScalarProgram`'s, except: ``jacobian_rcm_world`` and
-    ``jacobian_ee_world`` only when kept; ``index_jacobian`` only for the EE point (its 6x6
+    Groups as :class:`ScalarProgram`'s, except: ``jacobian_rcm_base`` and
+    ``jacobian_ee_base`` only when kept; ``index_jacobian`` only for the EE point (its 6x6
     singular values come from LAPACK); ``arrowhead`` (RCM point: h1, h3, d (4), b1[1:] (3),
     b3 (4), see dexterity.rcm_gram_arrowhead) for the certified 6x6 extremes. Values that
     the model makes constant come back as arrays too.

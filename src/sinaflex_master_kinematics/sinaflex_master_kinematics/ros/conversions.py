@@ -111,10 +111,10 @@ def handle_kinematics(header: Header, handle: str, state: HandleState, gripper_r
         quat_xyzw = quaternion_from_rotation(state.R_base_ee)
     msg.rcm_pose = pose(state.R_base_ee, state.p_base_rcm_m, quat_xyzw)
     msg.ee_pose = pose(state.R_base_ee, state.p_base_ee_m, quat_xyzw)
-    msg.jacobian = np.ascontiguousarray(state.jacobian_rcm_world).ravel()
+    msg.jacobian = np.ascontiguousarray(state.jacobian_rcm_base).ravel()
     msg.jacobian_point = HandleKinematics.JACOBIAN_POINT_RCM
     msg.jacobian_frame = header.frame_id
-    msg.jacobian_ee = np.ascontiguousarray(state.jacobian_ee_world).ravel()
+    msg.jacobian_ee = np.ascontiguousarray(state.jacobian_ee_base).ravel()
     msg.characteristic_length_m = float(idx.characteristic_length_m)
     msg.sigma_min = float(idx.sigma_min)
     msg.sigma_max = float(idx.sigma_max)

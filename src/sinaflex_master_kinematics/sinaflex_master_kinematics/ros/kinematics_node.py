@@ -399,7 +399,7 @@ class KinematicsNode(Node):
             pubs['rcm_cp'].publish(conversions.pose_stamped(header, state.R_base_ee,
                                                             state.p_base_rcm_m, quat))
         if listening['jacobian']:
-            pubs['jacobian'].publish(conversions.jacobian_array(state.jacobian_rcm_world))
+            pubs['jacobian'].publish(conversions.jacobian_array(state.jacobian_rcm_base))
         if want_kinematics:
             kin = conversions.handle_kinematics(header, ch.name, state, paired.gripper_rad,
                                                 ch.near_singular, quat)
