@@ -41,12 +41,10 @@ ALLOWED = {
 # one of them is gone (then delete its line) as well as when a new one appears.
 KNOWN_VIOLATIONS = {
     ('sinaflex_master_analysis/bag/mcap_io.py', 'ROS:rclpy'),
-    ('sinaflex_master_analysis/replay/pipeline.py', 'ROS:rclpy'),
-    ('sinaflex_master_analysis/replay/pipeline.py', 'ROS:sinaflex_master_msgs'),
     ('sinaflex_master_analysis/replay/synthetic_session.py', 'ROS:std_msgs'),
     ('sinaflex_master_analysis/replay/synthetic_session.py', 'kin.ros'),
-    ('sinaflex_master_analysis/cli/replay.py', 'ROS:std_msgs'),
-    ('sinaflex_master_analysis/cli/replay.py', 'kin.ros'),
+    ('sinaflex_master_analysis/replay/output_bag.py', 'ROS:std_msgs'),
+    ('sinaflex_master_analysis/replay/output_bag.py', 'kin.ros'),
     ('sinaflex_master_analysis/workspace/study.py', 'ana.reports'),
 }
 

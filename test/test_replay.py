@@ -68,7 +68,7 @@ def test_the_bag_has_the_rosbag2_layout(session):
     text = js.data.decode()
     assert js.encoding == 'ros2msg' and 'MSG: std_msgs/Header' in text
     assert 'MSG: builtin_interfaces/Time' in text
-    ch = next(c for c in scan.channels.values() if c.topic == 'left/motor/joint_states')
+    ch = next(c for c in scan.channels.values() if c.topic == '/left/motor/joint_states')
     assert ch.message_encoding == 'cdr' and 'offered_qos_profiles' in ch.metadata
 
 
@@ -138,7 +138,7 @@ def test_replay_outputs_and_recomputed_values(session, geometry, tmp_path):
     code, text = run(['replay', path, '--out', str(out), '--no-figures'])
     assert code == 0, text
     s = json.loads((out / 'summary.json').read_text())
-    assert s['messages_read_per_topic']['left/motor/joint_states'] == 400
+    assert s['messages_read_per_topic']['/left/motor/joint_states'] == 400
     assert s['messages_read_per_topic']['/chatter'] > 0          # listed, not decoded
     for h in ('left', 'right'):
         d = s['handles'][h]
@@ -198,7 +198,7 @@ def test_chunk_batches_decode_like_one_message_at_a_time(session, geometry):
     # one-message-at-a-time path (on_message, as for .db3 bags) must give the same samples.
     from sinaflex_master_analysis.replay import pipeline as replay
     path, _ = session
-    topics = ['left/motor/joint_states', 'left/encoder/joint_states']
+    topics = ['/left/motor/joint_states', '/left/encoder/joint_states']
     batched, *_ = read_bag(path, topics, [])
     single = replay._Collector(topics, [])
     scan = McapScan(path, single.on_message)
@@ -217,11 +217,11 @@ def test_chunk_batches_decode_like_one_message_at_a_time(session, geometry):
 
 def test_pairing_equals_the_nodes_pairer_on_the_same_sequence(session, geometry):
     path, written = session
-    collector, *_ = read_bag(path, ['left/motor/joint_states', 'left/encoder/joint_states'],
+    collector, *_ = read_bag(path, ['/left/motor/joint_states', '/left/encoder/joint_states'],
                              [])
     model = HandleModel.from_geometry(geometry, 'left')
-    paired, rejected, _ = pair_handle(model, collector.data['left/motor/joint_states'],
-                                      collector.data['left/encoder/joint_states'], 'on_any',
+    paired, rejected, _ = pair_handle(model, collector.data['/left/motor/joint_states'],
+                                      collector.data['/left/encoder/joint_states'], 'on_any',
                                       20_000_000)
     # The node's path: the same messages, in the order they were written, one by one.
     pairer, expected = HandlePairer('on_any', 20_000_000), []
@@ -243,15 +243,16 @@ def test_pairing_equals_the_nodes_pairer_on_the_same_sequence(session, geometry)
 
 def test_written_mcap_reads_back_with_both_readers(session, tmp_path):
     path, _ = session
-    out_mcap = tmp_path / 'computed.mcap'
+    out_bag = tmp_path / 'computed'
     code, _ = run(['replay', path, '--out', str(tmp_path / 'r'), '--no-figures',
-                   '--write-mcap', str(out_mcap)])
+                   '--write-bag', str(out_bag)])
     assert code == 0
+    out_mcap = out_bag / 'computed_0.mcap'
     from mcap_ros2.reader import read_ros2_messages
     topics = {}
     for m in read_ros2_messages(str(out_mcap)):
         topics[m.channel.topic] = topics.get(m.channel.topic, 0) + 1
-    assert set(topics) == {f'{h}/{t}' for h in ('left', 'right')
+    assert set(topics) == {f'/{h}/{t}' for h in ('left', 'right')
                            for t in ('measured_cp', 'dexterity', 'kinematics')}
     from pathlib import Path
 
@@ -330,7 +331,7 @@ def test_no_matching_topics_lists_what_is_there(session, tmp_path, capsys):
                    '--encoder-topic', 'left=/none', '--out', str(tmp_path / 'r')])
     err = capsys.readouterr().err
     assert code == EXIT_INPUT
-    assert 'left/motor/joint_states (sensor_msgs/msg/JointState): 400 messages' in err
+    assert '/left/motor/joint_states (sensor_msgs/msg/JointState): 400 messages' in err
     assert '/chatter (std_msgs/msg/String)' in err
 
 
@@ -372,7 +373,7 @@ def test_other_writers_schema_text_and_library_fallback(tmp_path, geometry):
         w.finish()
     s = _replay_left(p, tmp_path)
     assert s['handles']['left']['paired_samples'] == 99
-    assert 'numpy bulk' in s['handles']['left']['decoded_by']['left/motor/joint_states']
+    assert 'numpy bulk' in s['handles']['left']['decoded_by']['/left/motor/joint_states']
 
 
 def test_sqlite3_bag_through_rosbags(tmp_path, geometry, session):
@@ -450,7 +451,7 @@ def test_library_decoder_agrees_with_the_bulk_decoder(session):
     items, schema = [], {}
 
     def on(ch, lt, p):
-        if ch.topic == 'left/encoder/joint_states':
+        if ch.topic == '/left/encoder/joint_states':
             items.append((lt, bytes(p)))
     scan = McapScan(path, on).run()
     schema = next(s for s in scan.schemas.values() if s.name == 'sensor_msgs/msg/JointState')
@@ -499,7 +500,7 @@ def test_synthetic_bag_command_writes_a_session_replay_reads(tmp_path):
     code, text = run(['replay', bag, '--out', str(tmp_path / 'r'), '--no-figures'])
     assert code == 0, text
     s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
-    assert s['messages_read_per_topic']['right/encoder/joint_states'] == 100
+    assert s['messages_read_per_topic']['/right/encoder/joint_states'] == 100
     assert s['handles']['right']['rejected'] == {'non_finite_position': 4}
     assert s['handles']['left']['paired_samples'] > 150
     code, _ = run(['synthetic-bag', str(tmp_path / 'nope' / 'x.mcap')])
@@ -536,7 +537,7 @@ def test_damage_inside_a_chunk_keeps_the_messages_before_it(batched):
 def test_log_time_span_equals_the_sorted_log_times(session):
     # The CLI's window origin and duration come from the blocks without sorting them.
     path, _ = session
-    topics = ['left/motor/joint_states', 'left/encoder/joint_states']
+    topics = ['/left/motor/joint_states', '/left/encoder/joint_states']
     collector, *_ = read_bag(path, topics, [])
     for t in topics:
         td = collector.data[t]

@@ -18,10 +18,11 @@ class InputError(Exception):
     """Bad user input: reported on stderr with exit code 3."""
 
 
-def progress(total, desc):
+def progress(total, desc, enabled=True, unit='pt'):
+    """A tqdm bar on stderr (shown on a terminal; ``enabled=False`` never shows it)."""
     from tqdm import tqdm
-    return tqdm(total=total, desc=desc, unit='pt', unit_scale=True, disable=None,
-                file=sys.stderr, leave=False)
+    return tqdm(total=total, desc=desc, unit=unit, unit_scale=True,
+                disable=None if enabled else True, file=sys.stderr, leave=False)
 
 
 def geometry_and_model(args):

@@ -21,18 +21,25 @@ from typing import Dict, List, Optional
 import numpy as np
 import yaml
 
+
 from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 from sinaflex_master_kinematics.core.pairing import (HandlePairer, PairedSample, Rejection,
                                                      new_stream_sample, stream_joints,
                                                      validate_samples)
 
+from sinaflex_master_analysis.replay.options import bag_topic_key
 from sinaflex_master_analysis.bag.mcap_io import (JOINT_STATE, BagError, McapScan,
                                                   decode_joint_state_rows,
                                                   decode_joint_states_bulk, is_exact_joint_state)
 
 KINEMATICS_TYPE = 'sinaflex_master_msgs/msg/HandleKinematics'
 FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (bounded RAM)
+
+
+def stamp_ns(sec, nanosec):
+    """A builtin_interfaces/Time as integer nanoseconds."""
+    return int(sec) * 1_000_000_000 + int(nanosec)
 
 
 class ReplayError(Exception):
@@ -135,13 +142,26 @@ class _Collector:
         self.pending = Counter()
         self.kinematics: Dict[str, list] = {t: [] for t in kinematics_topics}
         self.schema_kind: Dict[str, str] = {}
+        self.kinematics_schema: Dict[str, object] = {}
         self.scan = None
 
+    def counts_by_key(self, counts):
+        """Message counts per resolved topic name (a bag may spell a topic either way)."""
+        out = Counter()
+        for topic, n in counts.items():
+            out[bag_topic_key(topic)] += n
+        return out
+
     def wanted_channel(self, ch):
-        if ch.topic in self.kinematics_topics:
+        """Decide whether a channel's payloads are needed (by its resolved topic name)."""
+        key = bag_topic_key(ch.topic)
+        if key in self.kinematics_topics:
             schema = self.scan.schemas.get(ch.schema_id)
-            return schema is not None and schema.name == KINEMATICS_TYPE
-        if ch.topic not in self.wanted:
+            if schema is not None and schema.name == KINEMATICS_TYPE:
+                self.kinematics_schema[key] = schema
+                return True
+            return False
+        if key not in self.wanted:
             return False
         schema = self.scan.schemas.get(ch.schema_id)
         if schema is None or schema.name != JOINT_STATE:
@@ -150,30 +170,33 @@ class _Collector:
         if ch.message_encoding != 'cdr':
             raise ReplayError(f'topic {ch.topic}: message encoding {ch.message_encoding!r}, '
                               f'expected cdr')
-        self.schema_kind[ch.topic] = 'bulk' if is_exact_joint_state(schema) else 'library'
-        self.data[ch.topic].schema = schema
+        self.schema_kind[key] = 'bulk' if is_exact_joint_state(schema) else 'library'
+        self.data[key].schema = schema
         return True
 
     def on_message(self, ch, log_time, payload):
-        if ch.topic in self.kinematics:
-            self.kinematics[ch.topic].append((log_time, bytes(payload)))
+        """One wanted message (the one-by-one path)."""
+        key = bag_topic_key(ch.topic)
+        if key in self.kinematics:
+            self.kinematics[key].append((log_time, bytes(payload)))
             return
-        td = self.data[ch.topic]
-        buf = self.buffers[ch.topic]
+        td = self.data[key]
+        buf = self.buffers[key]
         buf[0].append(bytes(payload))
         buf[1].append(log_time)
         buf[2].append(td.delivered)
         td.delivered += 1
-        self._pending(ch.topic, 1)
+        self._pending(key, 1)
 
     def on_batch(self, ch, chunk, log_times, starts, ends):
         """The wanted messages of one chunk (McapScan's on_batch): equal-length payloads are
         gathered into (k, L) arrays with no Python object per message."""
-        if ch.topic in self.kinematics:
+        key = bag_topic_key(ch.topic)
+        if key in self.kinematics:
             for t, a, b in zip(log_times, starts, ends):
-                self.kinematics[ch.topic].append((t, chunk[a:b].tobytes()))
+                self.kinematics[key].append((t, chunk[a:b].tobytes()))
             return
-        td = self.data[ch.topic]
+        td = self.data[key]
         starts = np.asarray(starts, np.int64)
         lengths = np.asarray(ends, np.int64) - starts
         log_times = np.asarray(log_times, np.int64)
@@ -182,8 +205,8 @@ class _Collector:
         for length in np.unique(lengths).tolist():
             rows = np.flatnonzero(lengths == length)
             block = chunk[starts[rows, None] + np.arange(length)]
-            self.row_blocks[ch.topic].append((seq[rows], log_times[rows], block))
-        self._pending(ch.topic, len(starts))
+            self.row_blocks[key].append((seq[rows], log_times[rows], block))
+        self._pending(key, len(starts))
 
     def _pending(self, topic, n):
         self.pending[topic] += n
@@ -265,13 +288,14 @@ def _read_sqlite(path, collector):
     with Reader(folder) as reader:
         counts = Counter()
         for conn in reader.connections:
-            if conn.topic in collector.wanted and conn.msgtype != JOINT_STATE:
+            key = bag_topic_key(conn.topic)
+            if key in collector.wanted and conn.msgtype != JOINT_STATE:
                 raise ReplayError(f'topic {conn.topic} carries {conn.msgtype}, expected '
                                   f'{JOINT_STATE}')
-            collector.schema_kind[conn.topic] = 'bulk'
+            collector.schema_kind[key] = 'bulk'
         for conn, t, raw in reader.messages():
             counts[conn.topic] += 1
-            if conn.topic in collector.wanted:
+            if bag_topic_key(conn.topic) in collector.wanted:
                 collector.on_message(conn, t, raw)
         topics = {c.topic: c.msgtype for c in reader.connections}
     return counts, topics
@@ -301,8 +325,8 @@ def read_bag(path, wanted_topics, kinematics_topics, progress=None):
                 schema = scan.schemas.get(ch.schema_id)
                 topics[ch.topic] = schema.name if schema else '(no schema)'
             if scan.damage is not None:
-                damage = {'file': f, 'offset': scan.damage.offset,
-                          'reason': scan.damage.reason}
+                damage = [{'file': f, 'offset': scan.damage.offset,
+                           'reason': scan.damage.reason}]
                 break
     for t in collector.wanted:
         collector.flush(t)
@@ -539,20 +563,27 @@ def compute_handle(model, paired: PairedColumns, rejected, noted, characteristic
                         np.zeros(0, bool), rejected, noted)
 
 
-def compare_recorded(model, hr: HandleReplay, records, characteristic_length_m=1.0):
-    """Recorded H/kinematics against the replay's recomputed samples (matched by stamp):
-    the same bag, geometry and pairing must give the same numbers."""
-    from rclpy.serialization import deserialize_message
-    from sinaflex_master_msgs.msg import HandleKinematics
+def compare_recorded(model, hr: HandleReplay, records, schema, characteristic_length_m=1.0):
+    """
+    Compare recorded H/kinematics with the replay's recomputed samples (matched by stamp).
+
+    The recorded messages are decoded with the schema the bag carries (mcap-ros2's decoder,
+    no ROS installation); the same bag, geometry and pairing must give the same numbers.
+    """
+    from mcap.records import Schema as McapSchema
+    from mcap_ros2.decoder import DecoderFactory
+    decoder = DecoderFactory().decoder_for('cdr', McapSchema(
+        id=schema.id, name=schema.name, encoding=schema.encoding, data=schema.data))
     by_stamp = {int(t): i for i, t in enumerate(hr.t_ns)}
     rec, rows, undecodable = [], [], 0
     for _, payload in records:
         try:
-            m = deserialize_message(payload, HandleKinematics)
-        except Exception:  # noqa: BLE001 - counted
+            m = decoder(payload)
+            stamp = stamp_ns(m.header.stamp.sec, m.header.stamp.nanosec)
+        except Exception:  # noqa: BLE001 - any decoder failure is counted, never fatal
             undecodable += 1
             continue
-        i = by_stamp.get(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        i = by_stamp.get(stamp)
         if i is not None:
             rec.append(m)
             rows.append(i)
@@ -563,8 +594,8 @@ def compare_recorded(model, hr: HandleReplay, records, characteristic_length_m=1
         for k, (m, i) in enumerate(zip(rec, rows)):
             p = m.ee_pose.position
             for key, diff in (
-                    ('joint_positions', np.asarray(m.joint_positions) - hr.q[i]),
-                    ('jacobian', np.asarray(m.jacobian).reshape(6, 6)
+                    ('joint_positions', np.asarray(m.joint_positions, float) - hr.q[i]),
+                    ('jacobian', np.asarray(m.jacobian, float).reshape(6, 6)
                      - st.jacobian_rcm_base[k]),
                     ('manipulability', m.manipulability - hr.indices['manipulability'][i]),
                     ('position_ee_m', np.array([p.x, p.y, p.z]) - hr.p_ee_m[i])):

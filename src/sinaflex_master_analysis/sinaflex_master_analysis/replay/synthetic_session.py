@@ -40,7 +40,7 @@ def write_session(path, geometry, seconds=2.0, rate_hz=200.0, handles=('left', '
                 if fill_velocity:
                     msg.velocity = [0.5] * len(names)
                     msg.effort = [0.25] * len(names)
-                w.add(f'{h}/{stream}/joint_states', 'sensor_msgs/msg/JointState', msg, st)
+                w.add(f'/{h}/{stream}/joint_states', 'sensor_msgs/msg/JointState', msg, st)
                 written.append((h, stream, st, list(names), pos))
         if extra_topics and k % 50 == 0:
             from std_msgs.msg import String
