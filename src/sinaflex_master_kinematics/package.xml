@@ -24,6 +24,8 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>
+  <!-- The URDF is cross-checked by Pinocchio (test/test_urdf.py; pip: pin). -->
+  <test_depend>pinocchio</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

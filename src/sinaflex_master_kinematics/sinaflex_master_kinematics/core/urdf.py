@@ -49,7 +49,7 @@ import math
 from typing import Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple
 import xml.etree.ElementTree as ET
 
-from sinaflex_master_kinematics.core.geometry import Geometry, HANDLE_NAMES
+from sinaflex_master_kinematics.core.geometry import ConsoleGeometry, HANDLE_NAMES
 
 BASE_LINK = 'console_base'
 ROBOT_NAME = 'sinaflex_master_console'
@@ -96,7 +96,7 @@ class _Visual(NamedTuple):
     material: str
 
 
-def _chain(geometry: Geometry) -> List[_Joint]:
+def _chain(geometry: ConsoleGeometry) -> List[_Joint]:
     """The right-handed chain of one handle (docs/kinematics.md: frames and signs)."""
     lim = geometry.joint_limits_rad
     l1, l2 = geometry.upper_arm_length_m, geometry.forearm_length_m
@@ -130,7 +130,7 @@ def _chain(geometry: Geometry) -> List[_Joint]:
     ]
 
 
-def _visuals(geometry: Geometry) -> List[_Visual]:
+def _visuals(geometry: ConsoleGeometry) -> List[_Visual]:
     l1, l2 = geometry.upper_arm_length_m, geometry.forearm_length_m
     d, r_ee = geometry.rcm_offset_m, geometry.r_ee_m
     return [
@@ -210,7 +210,7 @@ def _check_handle_name(handle):
         raise ValueError(f'unknown handle {handle!r} (expected one of {", ".join(HANDLE_NAMES)})')
 
 
-def console_urdf(geometry: Geometry, handles: Sequence[str] = ('left', 'right')) -> str:
+def console_urdf(geometry: ConsoleGeometry, handles: Sequence[str] = ('left', 'right')) -> str:
     """
     Return the URDF text of the console for ``handles`` (default both), from ``geometry``.
 
