@@ -7,6 +7,7 @@ Examples::
     sinaflex-kinematics fk --handle right --batch poses.csv --json
     sinaflex-kinematics poses            # named poses of both handles, as a table
     sinaflex-kinematics check-geometry my_geometry.yaml
+    sinaflex-kinematics urdf --out console.urdf   # both handles, for RViz / Foxglove
 """
 
 import argparse
@@ -20,6 +21,7 @@ from sinaflex_master_kinematics.core.evaluation import HandleState, evaluate
 from sinaflex_master_kinematics.core.geometry import KINEMATIC_JOINTS, GeometryError, load_geometry
 from sinaflex_master_kinematics.core.jacobian import jacobian_in_ee_frame
 from sinaflex_master_kinematics.core.kinematics import HandleModel, quaternion_from_rotation
+from sinaflex_master_kinematics.core.urdf import console_urdf, urdf_joint_positions
 
 EXIT_USAGE = 2
 EXIT_INPUT = 3
@@ -48,11 +50,12 @@ def _matrix(a):
     return [[float(v) for v in row] for row in np.asarray(a)]
 
 
-def state_to_dict(state: HandleState, i=None) -> dict:
+def state_to_dict(state: HandleState, i=None, model: HandleModel = None) -> dict:
     """JSON-ready dict of one configuration of a HandleState (row i of a batch).
 
     Floats keep full double precision (json writes repr); +inf (a singular condition number)
-    becomes null, because JSON has no infinity.
+    becomes null, because JSON has no infinity. With the handle's ``model``, the dict also
+    maps every movable joint of the console URDF to its value (``urdf_joint_positions``).
     """
     def pick(a):
         return a if i is None else a[i]
@@ -83,6 +86,8 @@ def state_to_dict(state: HandleState, i=None) -> dict:
         'rotational_inverse_condition': float(pick(idx.rotational_inverse_condition)),
         'within_limits': bool(pick(state.within_limits)),
         'interference_free': bool(pick(state.interference_free)),
+        **({} if model is None else
+           {'urdf_joint_positions': urdf_joint_positions(model, pick(state.q))}),
     }
 
 
@@ -188,7 +193,7 @@ def cmd_fk(args, out):
     opts = dict(index_point=args.index_point, characteristic_length_m=args.characteristic_length)
     if args.joints is not None:
         q = np.array(parse_joint_values(args.joints, '--joints'))
-        d = state_to_dict(evaluate(model, q, **opts))
+        d = state_to_dict(evaluate(model, q, **opts), model=model)
         out.write((json.dumps(d, indent=2) if args.json else format_state(d)) + '\n')
         if not (d['within_limits'] and d['interference_free']):
             print('warning: configuration outside the joint limits or the interference rule '
@@ -196,7 +201,7 @@ def cmd_fk(args, out):
         return 0
     q = read_batch_csv(args.batch)
     state = evaluate(model, q, **opts)
-    rows = [state_to_dict(state, i) for i in range(q.shape[0])]
+    rows = [state_to_dict(state, i, model=model) for i in range(q.shape[0])]
     if args.json:
         out.write(json.dumps(rows, indent=1) + '\n')
     else:
@@ -246,6 +251,25 @@ def cmd_check_geometry(args, out):
     return 0
 
 
+def cmd_urdf(args, out):
+    """The ``urdf`` subcommand: the console's URDF, from the geometry the kinematics use."""
+    try:
+        geometry = load_geometry(args.geometry)
+    except GeometryError as exc:
+        raise InputError(f'geometry: {exc}') from None
+    text = console_urdf(geometry, geometry.handles)
+    if args.out in (None, '-'):
+        out.write(text)
+        return 0
+    try:
+        with open(args.out, 'w', encoding='utf-8') as f:
+            f.write(text)
+    except OSError as exc:
+        raise InputError(f'cannot write {args.out}: {exc.strerror}') from None
+    print(f'wrote {args.out} (handles: {", ".join(geometry.handles)})', file=sys.stderr)
+    return 0
+
+
 def build_parser():
     """The argument parser (exposed for tests and --help)."""
     p = argparse.ArgumentParser(
@@ -276,6 +300,13 @@ def build_parser():
     chk = sub.add_parser('check-geometry', help='validate a geometry YAML file')
     chk.add_argument('file')
     chk.set_defaults(func=cmd_check_geometry)
+    urdf = sub.add_parser('urdf', help='write the URDF of the console (every handle)',
+                          description='URDF of the console: base link console_base, links and '
+                                      'joints prefixed left_ / right_, frames H_rcm and H_ee '
+                                      'at the RCM and the EE point (docs/viewers.md).')
+    urdf.add_argument('--geometry', metavar='FILE', help='geometry YAML (default: installed)')
+    urdf.add_argument('--out', metavar='FILE', help='output file (default: standard output)')
+    urdf.set_defaults(func=cmd_urdf)
     return p
 
 

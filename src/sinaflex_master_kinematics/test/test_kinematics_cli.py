@@ -11,6 +11,14 @@ from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 
+@pytest.fixture
+def raw_geometry():
+    import yaml
+    from sinaflex_master_kinematics.core.geometry import default_geometry_path
+    with open(default_geometry_path(), encoding='utf-8') as f:
+        return yaml.safe_load(f)
+
+
 def run(argv):
     out = io.StringIO()
     code = main(argv, out=out)
@@ -122,3 +130,64 @@ def test_check_geometry(tmp_path, capsys):
     bad.write_text('format_version: 1\n')
     assert run(['check-geometry', str(bad)])[0] == EXIT_INPUT
     assert 'missing key(s)' in capsys.readouterr().err
+
+
+def test_fk_json_maps_every_movable_urdf_joint(geometry, tmp_path):
+    import xml.etree.ElementTree as ET
+    from sinaflex_master_kinematics.core.urdf import urdf_joint_positions
+    code, text = run(['urdf'])
+    assert code == 0
+    root = ET.fromstring(text)
+    q = [0.2, 0.3, 0.4, 0.1, 0.3, 0.5]
+    for handle in ('left', 'right'):
+        movable = [j.get('name') for j in root.findall('joint')
+                   if j.get('type') != 'fixed' and j.get('name').startswith(handle + '_')]
+        code, text = run(['fk', '--handle', handle, '--joints', *map(str, q), '--json'])
+        d = json.loads(text)['urdf_joint_positions']
+        assert sorted(d) == sorted(movable)
+        assert d == urdf_joint_positions(HandleModel.from_geometry(geometry, handle), q)
+        assert d[f'{handle}_theta2'] == 0.3 and d[f'{handle}_parallelogram'] == -0.3
+    f = tmp_path / 'q.csv'
+    f.write_text('0 0.1 0.2 0.3 0.4 0.5\n0.5 0.4 0.3 0.2 0.1 0\n')
+    rows = json.loads(run(['fk', '--handle', 'left', '--batch', str(f), '--json'])[1])
+    assert [r['urdf_joint_positions']['left_roll'] for r in rows] == [0.5, 0.0]
+
+
+def test_urdf_verb_writes_both_handles(tmp_path, capsys, geometry):
+    import xml.etree.ElementTree as ET
+    from sinaflex_master_kinematics.core.urdf import console_urdf
+    out = tmp_path / 'console.urdf'
+    code, text = run(['urdf', '--out', str(out)])
+    assert code == 0 and text == ''
+    assert out.read_text() == console_urdf(geometry)
+    assert str(out) in capsys.readouterr().err
+    root = ET.parse(out).getroot()
+    links = {e.get('name') for e in root.findall('link')}
+    assert {'console_base', 'left_rcm', 'left_ee', 'right_rcm', 'right_ee'} <= links
+    assert all(n == 'console_base' or n.startswith(('left_', 'right_')) for n in links)
+    assert all(j.get('name').startswith(('left_', 'right_')) for j in root.findall('joint'))
+
+
+def test_urdf_verb_follows_the_geometry_file(tmp_path, raw_geometry):
+    import xml.etree.ElementTree as ET
+    raw_geometry['links']['upper_arm_length_m'] = 0.2
+    del raw_geometry['handles']['left']
+    g = tmp_path / 'g.yaml'
+    g.write_text(json.dumps(raw_geometry))      # JSON is YAML
+    code, text = run(['urdf', '--geometry', str(g)])
+    assert code == 0
+    root = ET.fromstring(text)
+    assert not any(e.get('name', '').startswith('left_') for e in root.iter())
+    elbow = next(j for j in root.findall('joint') if j.get('name') == 'right_parallelogram')
+    assert elbow.find('origin').get('xyz') == '0.0 0.0 0.2'
+
+
+def test_urdf_verb_errors_exit_3_with_one_line(tmp_path, capsys):
+    bad = tmp_path / 'g.yaml'
+    bad.write_text('format_version: 1\n')
+    assert run(['urdf', '--geometry', str(bad)])[0] == EXIT_INPUT
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'missing key(s)' in err
+    assert run(['urdf', '--out', str(tmp_path / 'no' / 'such' / 'dir.urdf')])[0] == EXIT_INPUT
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'cannot write' in err
