@@ -15,7 +15,8 @@ import math
 import os
 from typing import Mapping, Optional, Tuple
 
-import yaml
+from sinaflex_master_kinematics.core.bounded_yaml import (MAX_FILE_BYTES, YamlLimitError,
+                                                          describe, load_bounded_yaml, short)
 
 ARM_JOINTS = ('theta1', 'theta2', 'theta3')
 GIMBAL_JOINTS = ('yaw', 'pitch', 'roll')
@@ -25,6 +26,11 @@ MOTOR_JOINTS = ARM_JOINTS
 ENCODER_JOINTS = GIMBAL_JOINTS + ('gripper',)
 HANDLE_NAMES = ('left', 'right')
 FORMAT_VERSION = 1
+# Bounds that keep every later sum and product finite (and catch unit mistakes: mm for m).
+MAX_LENGTH_M = 100.0
+MIN_LENGTH_M = 1e-6
+MAX_ANGLE_RAD = 100.0
+MAX_RATIO = 1e6
 
 
 class GeometryError(ValueError):
@@ -134,49 +140,104 @@ def default_geometry_path() -> str:
 
 
 def load_geometry(path: Optional[str] = None) -> ConsoleGeometry:
-    """Load and validate a geometry YAML file (the installed default when ``path`` is None)."""
+    """
+    Load and validate a geometry YAML file (the installed default when ``path`` is None).
+
+    Bounded whatever the file holds: at most 1 MiB is read, the YAML is built by
+    :func:`load_bounded_yaml` (duplicate and non-string keys, alias bombs, deep nesting, long
+    scalars and unusual tags are errors), and every error is one GeometryError line naming the
+    key, never the repr of a whole value.
+    """
     path = path or default_geometry_path()
+    name = short(path, 200)
     try:
-        with open(path, 'r', encoding='utf-8') as f:
-            data = yaml.safe_load(f)
+        with open(path, 'rb') as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
-        raise GeometryError(f'cannot read geometry file {path!r}: {exc.strerror}') from exc
-    except yaml.YAMLError as exc:
-        raise GeometryError(f'geometry file {path!r} is not valid YAML: {exc}') from exc
+        raise GeometryError(f'cannot read geometry file {name}: {exc.strerror}') from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise GeometryError(f'geometry file {name}: larger than {MAX_FILE_BYTES} bytes '
+                            f'(1 MiB); a geometry file is a few KB')
+    try:
+        text = raw.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise GeometryError(f'geometry file {name}: not UTF-8 text (byte {exc.start})') from None
+    try:
+        data = load_bounded_yaml(text, where=f'geometry file {name}')
+    except YamlLimitError as exc:
+        raise GeometryError(str(exc)) from None
     return validate_geometry(data, source=path)
+
+
+def _string_keys(table, where):
+    for k in table:
+        if not isinstance(k, str):
+            raise GeometryError(f'{where}: non-string key {describe(k)}; keys are names')
+
+
+def _names(keys, limit=5):
+    keys = [short(k) for k in keys]
+    more = f' (and {len(keys) - limit} more)' if len(keys) > limit else ''
+    return ', '.join(keys[:limit]) + more
 
 
 def _check_keys(table, expected, where):
     if not isinstance(table, dict):
         raise GeometryError(f'{where}: expected a mapping, got {type(table).__name__}')
+    _string_keys(table, where)
     unknown = sorted(set(table) - set(expected))
     missing = [k for k in expected if k not in table]
     if unknown:
-        raise GeometryError(f'{where}: unknown key(s) {", ".join(unknown)} '
+        raise GeometryError(f'{where}: unknown key(s) {_names(unknown)} '
                             f'(expected {", ".join(expected)})')
     if missing:
         raise GeometryError(f'{where}: missing key(s) {", ".join(missing)}')
 
 
-def _number(value, key, positive=False):
+def _number(value, key, positive=False, bound=MAX_LENGTH_M, unit='m'):
+    """A finite float with ``|value| <= bound`` (and ``>= MIN_LENGTH_M`` when positive)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise GeometryError(f'{key}: expected a number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value):
-        raise GeometryError(f'{key}: must be finite, got {value!r}')
-    if positive and value <= 0.0:
-        raise GeometryError(f'{key}: must be > 0 [m], got {value!r}')
-    return value
+        hint = ''
+        if isinstance(value, str) and _looks_like_a_number(value):
+            # YAML 1.1 reads 1e-3 (no dot) and 1.0e3 (no sign) as text.
+            hint = ' (YAML reads this as text: write exponents as 1.0e-3 or 1.0e+3)'
+        raise GeometryError(f'{key}: expected a number, got {describe(value)}{hint}')
+    try:
+        as_float = float(value)
+    except OverflowError:
+        raise GeometryError(f'{key}: {describe(value)} is too large (|value| <= {bound:g} '
+                            f'[{unit}])') from None
+    if not math.isfinite(as_float):
+        raise GeometryError(f'{key}: must be finite, got {as_float!r}')
+    if abs(as_float) > bound:
+        raise GeometryError(f'{key}: {as_float:.6g} is out of range (|value| <= {bound:g} '
+                            f'[{unit}])')
+    if positive and as_float < MIN_LENGTH_M:
+        raise GeometryError(f'{key}: must be > 0 [m] (at least {MIN_LENGTH_M:g}), '
+                            f'got {as_float:.6g}')
+    return as_float
 
 
-def _vector(value, key, n):
+def _looks_like_a_number(text):
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def _angle(value, key):
+    return _number(value, key, bound=MAX_ANGLE_RAD, unit='rad')
+
+
+def _vector(value, key, n, number=_number):
     if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise GeometryError(f'{key}: expected a list of {n} numbers, got {value!r}')
-    return tuple(_number(v, f'{key}[{i}]') for i, v in enumerate(value))
+        raise GeometryError(f'{key}: expected a list of {n} numbers, got {describe(value)}')
+    return tuple(number(v, f'{key}[{i}]') for i, v in enumerate(value))
 
 
 def _interval(value, key):
-    lo, hi = _vector(value, key, 2)
+    lo, hi = _vector(value, key, 2, number=_angle)
     if not lo < hi:
         raise GeometryError(f'{key}: min must be < max, got [{lo}, {hi}]')
     return lo, hi
@@ -185,7 +246,7 @@ def _interval(value, key):
 def _rotation(value, key):
     if not isinstance(value, (list, tuple)) or len(value) != 3:
         raise GeometryError(f'{key}: expected 3 rows of 3 numbers')
-    rows = tuple(_vector(r, f'{key}[{i}]', 3) for i, r in enumerate(value))
+    rows = tuple(_vector(r, f'{key}[{i}]', 3, number=_unitless) for i, r in enumerate(value))
     for i in range(3):
         for j in range(3):
             dot = sum(rows[i][k] * rows[j][k] for k in range(3))
@@ -198,20 +259,24 @@ def _rotation(value, key):
     return rows
 
 
+def _unitless(value, key):
+    return _number(value, key, bound=MAX_RATIO, unit='1')
+
+
 def _transmissions(table, joints, where):
     _check_keys(table, joints, where)
     out = {}
     for j in joints:
         key = f'{where}.{j}'
         _check_keys(table[j], ('ratio', 'sign', 'zero_offset_rad'), key)
-        ratio = _number(table[j]['ratio'], f'{key}.ratio')
-        if ratio == 0.0:
-            raise GeometryError(f'{key}.ratio: must be non-zero')
+        ratio = _unitless(table[j]['ratio'], f'{key}.ratio')
+        if abs(ratio) < 1.0 / MAX_RATIO:
+            raise GeometryError(f'{key}.ratio: must be non-zero (|ratio| >= {1 / MAX_RATIO:g})')
         sign = table[j]['sign']
-        if sign not in (1, -1) or isinstance(sign, bool):
-            raise GeometryError(f'{key}.sign: must be 1 or -1, got {sign!r}')
-        out[j] = Transmission(ratio, int(sign), _number(table[j]['zero_offset_rad'],
-                                                        f'{key}.zero_offset_rad'))
+        if isinstance(sign, bool) or not isinstance(sign, (int, float)) or sign not in (1, -1):
+            raise GeometryError(f'{key}.sign: must be 1 or -1, got {describe(sign)}')
+        out[j] = Transmission(ratio, int(sign), _angle(table[j]['zero_offset_rad'],
+                                                       f'{key}.zero_offset_rad'))
     return out
 
 
@@ -219,9 +284,9 @@ def validate_geometry(data, source: Optional[str] = None) -> ConsoleGeometry:
     """Validate a geometry mapping (the YAML's layout) and return a :class:`ConsoleGeometry`."""
     _check_keys(data, ('format_version', 'links', 'mounting', 'joint_limits_rad',
                        'interference', 'transmissions', 'handles'), 'geometry')
-    if data['format_version'] != FORMAT_VERSION:
-        raise GeometryError(f'format_version: expected {FORMAT_VERSION}, '
-                            f'got {data["format_version"]!r}')
+    version = data['format_version']
+    if isinstance(version, bool) or version != FORMAT_VERSION:
+        raise GeometryError(f'format_version: expected {FORMAT_VERSION}, got {describe(version)}')
     links = data['links']
     _check_keys(links, ('shoulder_offset_m', 'upper_arm_length_m', 'forearm_length_m',
                         'rcm_offset_m', 'r_ee_m'), 'links')
@@ -242,9 +307,10 @@ def validate_geometry(data, source: Optional[str] = None) -> ConsoleGeometry:
     handles = data['handles']
     if not isinstance(handles, dict) or not handles:
         raise GeometryError('handles: expected a mapping with at least one of left, right')
+    _string_keys(handles, 'handles')
     unknown = sorted(set(handles) - set(HANDLE_NAMES))
     if unknown:
-        raise GeometryError(f'handles: unknown handle(s) {", ".join(unknown)} '
+        raise GeometryError(f'handles: unknown handle(s) {_names(unknown)} '
                             f'(expected left and/or right)')
     mirrored = {}
     for h in HANDLE_NAMES:
