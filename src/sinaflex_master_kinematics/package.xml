@@ -21,6 +21,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <!-- The launch file starts it with the console URDF (TF of both handles). -->
+  <exec_depend>robot_state_publisher</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>

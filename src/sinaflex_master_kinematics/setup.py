@@ -15,6 +15,9 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        # The console URDF (default geometry) and the viewers' layouts (docs/viewers.md).
+        ('share/' + package_name + '/urdf', glob('urdf/*.urdf')),
+        ('share/' + package_name + '/viewers', glob('viewers/*.json') + glob('viewers/*.rviz')),
     ],
     install_requires=['setuptools', 'numpy', 'PyYAML'],
     zip_safe=True,
