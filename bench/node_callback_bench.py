@@ -86,7 +86,7 @@ def main():
         t = one_pass()
         if best is None or np.median(t) < np.median(best):
             best = t
-    published = sum(ch.published for ch in channels.values())
+    published = sum(ch.health.published for ch in channels.values())
     rejected = sum(sum(ch.rejected.values()) for ch in channels.values())
     print(f"node callback, {'all outputs' if args.all_outputs else 'H/dexterity only'}: "
           f"median {np.median(best):.1f} us, p99 {np.percentile(best, 99):.1f} us, max "

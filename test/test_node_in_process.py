@@ -60,7 +60,8 @@ def test_a_flood_of_out_of_limit_samples_reaches_the_logger_once(node):
         _feed(n, 'left', 'motor', stamp, MOTOR_JOINTS, [3.0, 0.1, 0.2])
         _feed(n, 'left', 'encoder', stamp, ENCODER_JOINTS, [0.0, 0.2, 0.0, 0.1])
     ch = n.channels['left']
-    assert ch.noted['out_of_limits'] >= 399 and ch.published >= 399
+    # One output per driver cycle (the cycle pairing policy).
+    assert ch.noted['out_of_limits'] == 200 and ch.health.published == 200
     warned = [m for level, m, _ in logger.calls if 'outside their limits' in m]
     assert len(warned) == 1, warned
     # rclpy's own throttle is not used: it would still cost a logger call per sample.
@@ -156,5 +157,5 @@ def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
     stamp = time.time_ns()
     _feed(n, 'left', 'motor', stamp, MOTOR_JOINTS, [0.0, 0.1, 0.2])
     _feed(n, 'left', 'encoder', stamp, ENCODER_JOINTS, [0.0, 0.2, 0.0, 0.1])
-    assert ch.rejected['non_finite_output'] == 1 and ch.published == 0 and published == []
+    assert ch.rejected['non_finite_output'] == 1 and ch.health.published == 0 and published == []
     assert any('non-finite' in m for _, m, _ in logger.calls)

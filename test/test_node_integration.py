@@ -127,6 +127,11 @@ def test_every_bad_input_is_counted_and_never_yields_nan(system):
     h.spin(0.05)
     h.publish(handle, 'encoder', base + 1_000_000_001, ENCODER, [0.0, 0.2, 0.0, 0.1])
     stamp_oob = base + 1_000_000_001
+    # A motor sample whose encoder partner never comes is paired with the encoder's latest
+    # sample, 1 s older (at the next motor sample or the pairing timeout): refused.
+    h.spin(0.05)
+    h.publish(handle, 'motor', base + 2_000_000_000, MOTOR, [0.0, 0.1, 0.2])
+    h.publish(handle, 'motor', base + 2_001_000_000, MOTOR, [0.0, 0.1, 0.2])
 
     def counted():
         d = h.latest_diagnostics(handle)
@@ -152,8 +157,8 @@ def test_every_bad_input_is_counted_and_never_yields_nan(system):
     text = log.read_text()
     for reason in ('non_finite_position', 'missing_joint', 'duplicate_joint_name',
                    'length_mismatch', 'zero_stamp', 'stamp_backwards', 'skew_too_large'):
-        assert f'right motor: rejected ({reason}' in text or \
-            f'right encoder: rejected ({reason}' in text, reason
+        assert any(f'right {source}: rejected ({reason}' in text
+                   for source in ('motor', 'encoder', 'timeout')), reason
     assert 'joints outside their limits' in text
 
 

@@ -6,7 +6,8 @@ sinaflex_kinematics:
     handles: [left, right]
     topic_prefix_format: "{handle}"   # topics are {handle}/motor/joint_states, ...
     base_frame: console_base
-    pairing_policy: on_any            # on_any | on_motor | on_encoder | timer
+    pairing_policy: cycle             # cycle | on_any | on_motor | on_encoder | timer
+    pairing_timeout_s: 0.005          # cycle: a sample waits this long for its partner
     timer_rate_hz: 1000.0             # only with pairing_policy: timer
     max_skew_s: 0.02                  # motor/encoder samples further apart are not paired
     stamp_reset_s: 1.0                # a stamp this far back = driver restart: re-pair

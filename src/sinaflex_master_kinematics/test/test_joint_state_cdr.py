@@ -7,13 +7,21 @@ import pytest
 from rclpy.serialization import serialize_message
 
 from sinaflex_master_kinematics.ros.conversions import joint_state_values, make_joint_state
-from sinaflex_master_kinematics.wire.joint_state_cdr import JointStateReader, decode_joint_state
+from sinaflex_master_kinematics.wire.joint_state_cdr import (JointStateReader, TooManyNames,
+                                                             decode_joint_state)
 
 
-def payload(stamp_ns, names, positions, frame_id='', velocity=()):
+def payload(stamp_ns, names, positions, frame_id='', velocity=(), effort=()):
     msg = make_joint_state(stamp_ns, names, positions, frame_id)
     msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
     return serialize_message(msg), msg
+
+
+def read_values(reader, raw):
+    """(stamp [ns], names, positions as a list) of one read, as joint_state_values gives."""
+    sec, nanosec, names, positions, _, _ = reader.read(raw)
+    return sec * 1_000_000_000 + nanosec, names, list(positions)
 
 
 def test_reader_equals_the_message_values_over_a_stream(rng):
@@ -22,7 +30,7 @@ def test_reader_equals_the_message_values_over_a_stream(rng):
     for i in range(300):
         values = rng.normal(size=4).tolist()
         raw, msg = payload(1_797_000_000_000_000_000 + 1_000_000 * i, names, values, 'base')
-        stamp, got_names, got = reader.read(raw)
+        stamp, got_names, got = read_values(reader, raw)
         want = joint_state_values(msg)
         assert (stamp, list(got_names), got) == want
 
@@ -32,22 +40,36 @@ def test_a_change_of_names_or_layout_is_decoded_afresh():
     first = reader.read(payload(5, ['yaw', 'pitch', 'roll'], [1.0, 2.0, 3.0])[0])
     # Same length, other names: the template must not be reused.
     other = reader.read(payload(6, ['yaw', 'pitch', 'rolx'], [1.0, 2.0, 3.0])[0])
-    assert first[1] == ('yaw', 'pitch', 'roll') and other[1] == ('yaw', 'pitch', 'rolx')
+    assert first[2] == ('yaw', 'pitch', 'roll') and other[2] == ('yaw', 'pitch', 'rolx')
     # Velocity added: another layout.
     third = reader.read(payload(7, ['yaw', 'pitch', 'roll'], [4.0, 5.0, 6.0],
                                 velocity=[0.1, 0.2, 0.3])[0])
-    assert third == (7, ('yaw', 'pitch', 'roll'), [4.0, 5.0, 6.0])
+    assert third == (0, 7, ('yaw', 'pitch', 'roll'), (4.0, 5.0, 6.0), (0.1, 0.2, 0.3), ())
+    # Velocities and efforts, read through the template from the second message on.
+    for stamp in (8, 9):
+        raw, msg = payload(stamp, ['yaw', 'pitch', 'roll'], [1.5, 2.5, 3.5],
+                           velocity=[0.5, -0.5, 0.25], effort=[1.0, 2.0, -3.0])
+        assert reader.read(raw) == (0, stamp, ('yaw', 'pitch', 'roll'), (1.5, 2.5, 3.5),
+                                    (0.5, -0.5, 0.25), (1.0, 2.0, -3.0))
     # And back to the first layout.
-    assert reader.read(payload(8, ['yaw', 'pitch', 'roll'], [7.0, 8.0, 9.0])[0])[2] == \
-        [7.0, 8.0, 9.0]
+    assert reader.read(payload(10, ['yaw', 'pitch', 'roll'], [7.0, 8.0, 9.0])[0])[3] == \
+        (7.0, 8.0, 9.0)
+
+
+def test_more_names_than_the_bound_raise_before_they_are_read():
+    reader = JointStateReader(max_names=1000)
+    names = [f'j{k}' for k in range(1001)]
+    with pytest.raises(TooManyNames, match='1001 joint names'):
+        reader.read(payload(5, names, [0.0] * 1001)[0])
+    assert reader.read(payload(5, names[:1000], [0.0] * 1000)[0])[1] == 5
 
 
 def test_non_finite_values_and_mismatched_lengths_pass_through_for_validation():
     reader = JointStateReader()
-    stamp, names, pos = reader.read(payload(9, ['a', 'b'], [math.nan, math.inf])[0])
+    stamp, names, pos = read_values(reader, payload(9, ['a', 'b'], [math.nan, math.inf])[0])
     assert math.isnan(pos[0]) and math.isinf(pos[1])
     raw, _ = payload(10, ['a', 'b'], [1.0])       # 2 names, 1 position: validation's job
-    assert reader.read(raw)[1:] == (('a', 'b'), [1.0])
+    assert read_values(reader, raw)[1:] == (('a', 'b'), [1.0])
 
 
 @pytest.mark.parametrize('cut', [3, 10, 17, 30])
@@ -95,7 +117,7 @@ def test_writer_equals_rclpy_serialization(names, frame_id, rng):
             assert raw[a:b] == want_raw[a:b]
         assert len(raw) <= len(want_raw)
         assert all(raw[i] == 0 for i in range(len(raw)) if raw[i] != want_raw[i])
-        assert reader.read(raw) == (stamp, tuple(names), positions)
+        assert read_values(reader, raw) == (stamp, tuple(names), positions)
 
 
 def test_writer_refuses_a_wrong_number_of_positions():

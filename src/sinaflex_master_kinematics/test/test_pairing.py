@@ -5,11 +5,12 @@ import math
 import pytest
 
 from sinaflex_master_kinematics.core.geometry import load_geometry, validate_geometry
-from sinaflex_master_kinematics.core.pairing import (DUPLICATE_JOINT, LENGTH_MISMATCH,
-                                                     MISSING_JOINT, NON_FINITE, SKEW,
-                                                     STAMP_BACKWARDS, UNKNOWN_JOINT, ZERO_STAMP,
-                                                     HandlePairer, PairedSample, Rejection,
-                                                     StreamSample, validate_sample)
+from sinaflex_master_kinematics.core.monitor import (DUPLICATE_JOINT, INVALID_STAMP,
+                                                     LENGTH_MISMATCH, MISSING_JOINT, NON_FINITE,
+                                                     SKEW, STAMP_BACKWARDS, UNKNOWN_JOINT,
+                                                     ZERO_STAMP, Rejection, StreamSample)
+from sinaflex_master_kinematics.core.pairing import (HandlePairer, PairedSample,
+                                                     validate_sample)
 
 MOTOR = ['theta1', 'theta2', 'theta3']
 ENC = ['yaw', 'pitch', 'roll', 'gripper']
@@ -38,7 +39,7 @@ def test_valid_samples_in_any_order_with_extra_joints(geometry):
     (5, MOTOR, [0.1, 0.2], LENGTH_MISMATCH),
     (5, MOTOR, [0.1, 0.2, 0.3, 0.4], LENGTH_MISMATCH),
     (0, MOTOR, [0.1, 0.2, 0.3], ZERO_STAMP),
-    (-3, MOTOR, [0.1, 0.2, 0.3], ZERO_STAMP),
+    (-3, MOTOR, [0.1, 0.2, 0.3], INVALID_STAMP),
 ])
 def test_rejections_name_their_reason(geometry, stamp, names, positions, reason):
     r = validate_sample(geometry, 'motor', stamp, names, positions)
@@ -142,3 +143,68 @@ def test_a_clock_reset_restarts_pairing_instead_of_blocking_it():
     assert p.latest['encoder'] is None
     out = p.offer(sample('encoder', 1001))
     assert isinstance(out, PairedSample) and out.stamp_ns == 1001 * MS
+
+
+def test_cycle_policy_gives_one_output_per_driver_cycle_whichever_stream_comes_first():
+    p = HandlePairer('cycle', 2 * MS)
+    outputs = []
+    for k in range(100):
+        t = 1000 + k                                   # a 1 kHz driver cycle [ms]
+        first, second = ('motor', 'encoder') if k % 3 else ('encoder', 'motor')
+        for stream, dt in ((first, 0.0), (second, 0.1)):
+            out = p.offer(sample(stream, t + dt))
+            if out is not None:
+                outputs.append(out)
+    assert len(outputs) == 100 and all(isinstance(o, PairedSample) for o in outputs)
+    assert all(o.skew_ns == pytest.approx(0.1 * MS, abs=1) for o in outputs)
+    assert [o.stamp_ns for o in outputs] == sorted({o.stamp_ns for o in outputs})
+    # on_any: two outputs a cycle, one of them pairing a fresh sample with a stale one.
+    p = HandlePairer('on_any', 2 * MS)
+    n = sum(isinstance(p.offer(sample(s, 1000 + k + dt)), PairedSample)
+            for k in range(100) for s, dt in (('motor', 0.0), ('encoder', 0.1)))
+    assert n == 199
+
+
+def test_cycle_policy_with_a_silent_stream_still_gives_outputs_of_the_other():
+    p = HandlePairer('cycle', 20 * MS, timeout_ns=5 * MS)
+    p.offer(sample('motor', 100))
+    assert isinstance(p.offer(sample('encoder', 100.2)), PairedSample)
+    # The encoder goes silent: each motor sample is paired with its last sample when the
+    # next motor sample comes (it missed the cycle), or when the timeout expires it.
+    assert p.offer(sample('motor', 101), now_ns=0) is None
+    out = p.offer(sample('motor', 102), now_ns=1 * MS)
+    assert out.stamp_ns == 101 * MS and out.trigger == 'timeout' and out.skew_ns == 0.8 * MS
+    assert p.expire(now_ns=5 * MS) is None                  # waited 4 ms: not yet
+    out = p.expire(now_ns=7 * MS)
+    assert out.stamp_ns == 102 * MS and p.pending is None
+    assert p.expire(now_ns=100 * MS) is None
+    # Beyond max_skew the stale partner is refused, as in every policy.
+    p.offer(sample('motor', 130))
+    assert p.offer(sample('motor', 131)).reason == SKEW
+
+
+def test_cycle_policy_at_different_stream_rates():
+    # Motor at 1 kHz, encoder at 500 Hz: every motor sample gives one output.
+    p = HandlePairer('cycle', 3 * MS)
+    outs = []
+    for k in range(40):
+        for s in (('motor', 'encoder') if k % 2 == 0 else ('motor',)):
+            out = p.offer(sample(s, 1000 + k + (0.1 if s == 'encoder' else 0.0)))
+            outs.append(out) if out is not None else None
+    outs.append(p.expire(10 ** 12))
+    assert len(outs) == 40 and all(isinstance(o, PairedSample) for o in outs)
+    assert [o.stamp_ns for o in outs] == sorted(o.stamp_ns for o in outs)
+
+
+def test_velocities_and_efforts_are_paired_when_both_streams_send_them():
+    p = HandlePairer('cycle', 2 * MS)
+    m = StreamSample('motor', 100 * MS, (0.1, 0.2, 0.3), (), (1.0, 2.0, 3.0), (4.0, 5.0, 6.0))
+    e = StreamSample('encoder', 100 * MS, (0.4, 0.5, 0.6, 0.05), (), (7.0, 8.0, 9.0, 0.5),
+                     (1.5, 2.5, 3.5, 0.1))
+    p.offer(m)
+    out = p.offer(e)
+    assert out.qd == (1.0, 2.0, 3.0, 7.0, 8.0, 9.0)
+    assert out.effort == (4.0, 5.0, 6.0, 1.5, 2.5, 3.5)
+    p.offer(StreamSample('motor', 101 * MS, (0.1, 0.2, 0.3)))
+    assert p.offer(StreamSample('encoder', 101 * MS, (0.4, 0.5, 0.6, 0.05), (),
+                                (7.0, 8.0, 9.0, 0.5))).qd == ()

@@ -495,7 +495,8 @@ def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy
     pairer = HandlePairer(policy if policy != 'timer' else 'on_any', max_skew_ns)
     # Every stream's samples built by map, then offered by map in log-time order: no Python
     # loop of our own around the node's pairer (the replay's largest per-message cost).
-    by_stream = [list(map(new_stream_sample, zip(repeat(name), stamps, joints, notes)))
+    by_stream = [list(map(new_stream_sample,
+                          zip(repeat(name), stamps, joints, notes, repeat(()), repeat(()))))
                  for name, stamps, joints, notes, _ in tables]
     # Compact columns instead of a million PairedSample objects (~300 B each), in blocks.
     paired = PairedColumns()

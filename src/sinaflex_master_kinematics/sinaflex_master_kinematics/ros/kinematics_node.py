@@ -17,7 +17,7 @@ import math
 import os
 import sys
 import time
-from collections import Counter, deque
+from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -43,15 +43,15 @@ from sinaflex_master_kinematics.core.geometry import GeometryError, load_geometr
 from sinaflex_master_kinematics.wire.joint_state_cdr import JointStateReader
 from sinaflex_master_kinematics.core.kinematics import (HandleModel, link_points,
                                                         quaternion_from_rotation)
-from sinaflex_master_kinematics.core.pairing import (NOTE_REASONS, OUT_OF_LIMITS, POLICIES,
-                                                     REJECTION_REASONS, STAMP_RESET, HandlePairer,
-                                                     PairedSample, Rejection, validate_sample)
+from sinaflex_master_kinematics.core import monitor
+from sinaflex_master_kinematics.core.monitor import (NOTE_REASONS, OUT_OF_LIMITS,
+                                                     REJECTION_REASONS, STAMP_RESET,
+                                                     HandleHealth, Rejection, SampleValidator,
+                                                     SingularityHysteresis, classify_health)
+from sinaflex_master_kinematics.core.pairing import POLICIES, HandlePairer, PairedSample
+from sinaflex_master_kinematics.wire.joint_state_cdr import TooManyNames
 
-OK, WARN, ERROR = DiagnosticStatus.OK[0], DiagnosticStatus.WARN[0], DiagnosticStatus.ERROR[0]
-SINGULARITY_INDICES = ('manipulability', 'translational', 'rotational')
-_INDEX_FIELD = {'manipulability': 'manipulability',
-                'translational': 'translational_inverse_condition',
-                'rotational': 'rotational_inverse_condition'}
+SINGULARITY_INDICES = tuple(monitor.SINGULARITY_INDICES)
 
 
 def _float_range(lo, hi):
@@ -61,24 +61,25 @@ def _float_range(lo, hi):
 class HandleChannel:
     """Runtime state of one handle: pairing, counters, hysteresis, publishers."""
 
-    def __init__(self, name, model, pairer):
+    def __init__(self, name, model, pairer, hysteresis):
         self.name = name
         self.model = model
         self.pairer = pairer
-        self.rejected = Counter()
-        self.noted = Counter()
-        self.received = Counter()
-        self.published = 0
+        self.hysteresis = hysteresis
+        self.health = HandleHealth()
+        self.rejected = self.health.rejected
+        self.noted = self.health.noted
+        self.received = self.health.received
+        self.validators = {s: SampleValidator(model.geometry, s) for s in ('motor', 'encoder')}
         self.last_skew_ns = None
         self.last_input_monotonic = {'motor': None, 'encoder': None}
         self.stale = False
-        self.near_singular = False
         self.last_state = None
         self.last_stamp_ns = None     # stamp of the last output (its input's)
         # Input stamp -> publish [ns] of the outputs since the last diagnostics.
         self.latency_ns = deque(maxlen=20000)
         self.last_out_of_limits = False
-        self.rate_window = (time.monotonic(), Counter(), 0)
+        self.window_started = time.monotonic()
         self.readers = {'motor': JointStateReader(), 'encoder': JointStateReader()}
         self.publishers = {}
         self.listening = {}         # publisher key -> has subscribers (refreshed <= 50 ms)
@@ -115,7 +116,11 @@ class KinematicsNode(Node):
             ch = HandleChannel(h, HandleModel.from_geometry(self.geometry, h),
                                HandlePairer(p['pairing_policy'],
                                             int(round(p['max_skew_s'] * 1e9)),
-                                            int(round(p['stamp_reset_s'] * 1e9))))
+                                            int(round(p['stamp_reset_s'] * 1e9)),
+                                            int(round(p['pairing_timeout_s'] * 1e9))),
+                               SingularityHysteresis(p['singularity_index'],
+                                                     p['singularity_enter_threshold'],
+                                                     p['singularity_leave_threshold']))
             topic = p['topic_prefix_format'].format(handle=h)
             for stream in ('motor', 'encoder'):
                 # raw: the CDR bytes, read by a per-stream JointStateReader (~1 us) instead
@@ -163,6 +168,8 @@ class KinematicsNode(Node):
             self.create_timer(1.0 / p['markers_rate_hz'], self._publish_markers)
         if p['pairing_policy'] == 'timer':
             self.create_timer(1.0 / p['timer_rate_hz'], self._on_timer)
+        if p['pairing_policy'] == 'cycle':
+            self.create_timer(p['pairing_timeout_s'], self._on_expire)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"kinematics for {', '.join(self.channels)} (geometry {self.geometry.source}, "
@@ -188,12 +195,15 @@ class KinematicsNode(Node):
         d('topic_prefix_format', '{handle}', 'topic namespace of a handle ({handle} is '
           'replaced by its name)', read_only=True)
         d('base_frame', 'console_base', 'frame_id of every output (the base frame)')
-        d('pairing_policy', 'on_any', 'compute on_any new sample, on_motor, on_encoder, or '
-          'at a fixed rate (timer)', read_only=True)
+        d('pairing_policy', 'cycle', 'cycle: one output per driver cycle; on_any new sample, '
+          'on_motor, on_encoder, or at a fixed rate (timer)', read_only=True)
         d('timer_rate_hz', 1000.0, 'output rate of the timer policy [Hz]', read_only=True,
           float_range=(1.0, 5000.0))
         d('max_skew_s', 0.02, 'largest motor/encoder stamp difference that is paired [s]',
           float_range=(0.0, 1.0))
+        d('pairing_timeout_s', 0.005, 'cycle pairing: a sample whose partner has not come '
+          'within this time is paired with the other stream\'s latest [s]', read_only=True,
+          float_range=(0.0005, 1.0))
         d('stamp_reset_s', 1.0, 'a stamp this far behind its stream\'s last one is a driver '
           'restart: pairing restarts instead of rejecting every later sample [s]',
           float_range=(0.001, 3600.0))
@@ -221,8 +231,8 @@ class KinematicsNode(Node):
 
     def _params(self):
         names = ['geometry_file', 'handles', 'topic_prefix_format', 'base_frame',
-                 'pairing_policy', 'timer_rate_hz', 'max_skew_s', 'stamp_reset_s',
-                 'input_qos', 'input_depth',
+                 'pairing_policy', 'pairing_timeout_s', 'timer_rate_hz', 'max_skew_s',
+                 'stamp_reset_s', 'input_qos', 'input_depth',
                  'output_depth', 'input_deadline_s', 'singularity_index',
                  'singularity_enter_threshold', 'singularity_leave_threshold',
                  'characteristic_length_m', 'diagnostics_rate_hz', 'markers_rate_hz',
@@ -288,8 +298,10 @@ class KinematicsNode(Node):
         ch.received[stream] += 1
         ch.last_input_monotonic[stream] = time.monotonic()
         try:
-            stamp, names, positions = ch.readers[stream].read(payload)
-            sample = validate_sample(self.geometry, stream, stamp, names, positions)
+            sample = ch.validators[stream].check(*ch.readers[stream].read(payload))
+        except TooManyNames as exc:
+            self._reject(ch, stream, Rejection(monitor.TOO_MANY_JOINTS, str(exc)))
+            return
         except (TypeError, ValueError) as exc:   # malformed beyond the documented reasons
             self._reject(ch, stream, Rejection('malformed', str(exc)))
             return
@@ -299,7 +311,7 @@ class KinematicsNode(Node):
         for note in sample.notes:
             ch.noted[note] += 1
         resets = ch.pairer.resets
-        result = ch.pairer.offer(sample)
+        result = ch.pairer.offer(sample, time.monotonic_ns())
         if ch.pairer.resets != resets:
             ch.noted[STAMP_RESET] += 1
             if self._throttle.ready((ch.name, STAMP_RESET)):
@@ -307,6 +319,11 @@ class KinematicsNode(Node):
                                        f'than {self.p["stamp_reset_s"]} s (driver restart or '
                                        f'clock reset): pairing restarted')
         self._handle_pair_result(ch, stream, result)
+
+    def _on_expire(self):
+        now = time.monotonic_ns()
+        for ch in self.channels.values():
+            self._handle_pair_result(ch, 'timeout', ch.pairer.expire(now))
 
     def _on_timer(self):
         for ch in self.channels.values():
@@ -343,8 +360,8 @@ class KinematicsNode(Node):
             self._reject(ch, 'output', Rejection('non_finite_output', 'a dexterity index is '
                                                  'not finite; not published'))
             return
-        g_lo, g_hi = self.geometry.joint_limits_rad['gripper']
-        within = state.within_limits and g_lo <= paired.gripper_rad <= g_hi
+        within = bool(monitor.within_limits(self.geometry, state.within_limits,
+                                            paired.gripper_rad))
         if not within:
             ch.noted[OUT_OF_LIMITS] += 1
             if self._throttle.ready((ch.name, OUT_OF_LIMITS)):
@@ -353,21 +370,17 @@ class KinematicsNode(Node):
                                        f'{paired.gripper_rad:.4f}); published with '
                                        f'within_limits = false')
         ch.last_out_of_limits = not within
-        value = float(getattr(idx, _INDEX_FIELD[self.p['singularity_index']]))
+        hy = ch.hysteresis
+        value = hy.value(idx)
         # The hysteresis keeps a real handle from flapping; fuzzed input can still cross both
         # thresholds every sample, so the transitions are throttled too (the diagnostics
         # always carry the current state).
-        if not ch.near_singular and value < self.p['singularity_enter_threshold']:
-            ch.near_singular = True
-            if self._throttle.ready((ch.name, 'singularity_entered')):
-                self.get_logger().warn(f'{ch.name}: near a singularity '
-                                       f'({self.p["singularity_index"]} {value:.3f} < '
-                                       f'{self.p["singularity_enter_threshold"]})')
-        elif ch.near_singular and value > self.p['singularity_leave_threshold']:
-            ch.near_singular = False
-            if self._throttle.ready((ch.name, 'singularity_left')):
-                self.get_logger().info(f'{ch.name}: left the singularity region '
-                                       f'({value:.3f})')
+        change = hy.update(value)
+        if change == monitor.ENTERED and self._throttle.ready((ch.name, change)):
+            self.get_logger().warn(f'{ch.name}: near a singularity ({hy.index} {value:.3f} '
+                                   f'< {hy.enter})')
+        elif change == monitor.LEFT and self._throttle.ready((ch.name, change)):
+            self.get_logger().info(f'{ch.name}: left the singularity region ({value:.3f})')
         # Serialising costs ~20 us a message: skip topics that nobody listens to (the
         # subscriber counts are refreshed with the staleness check, every <= 50 ms).
         if listening['dexterity']:
@@ -377,11 +390,11 @@ class KinematicsNode(Node):
                 paired.stamp_ns, float(idx.manipulability),
                 float(idx.translational_inverse_condition),
                 float(idx.rotational_inverse_condition), float(idx.sigma_min),
-                ch.near_singular, within))
+                ch.hysteresis.near_singular, within))
         if listening['cp'] or listening['rcm_cp'] or want_kinematics or listening['jacobian'] \
                 or listening['gripper']:
             self._publish_messages(ch, paired, state, within, want_kinematics)
-        ch.published += 1
+        ch.health.published += 1
         ch.last_state = state
         ch.last_stamp_ns = paired.stamp_ns
         ch.latency_ns.append(time.time_ns() - paired.stamp_ns)
@@ -402,7 +415,7 @@ class KinematicsNode(Node):
             pubs['jacobian'].publish(conversions.jacobian_array(state.jacobian_rcm_base))
         if want_kinematics:
             kin = conversions.handle_kinematics(header, ch.name, state, paired.gripper_rad,
-                                                ch.near_singular, quat)
+                                                ch.hysteresis.near_singular, quat)
             kin.within_limits = within
             pubs['kinematics'].publish(kin)
         if listening['gripper']:
@@ -481,21 +494,29 @@ class KinematicsNode(Node):
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         now = time.monotonic()
+        levels = {monitor.OK: DiagnosticStatus.OK, monitor.WARN: DiagnosticStatus.WARN,
+                  monitor.ERROR: DiagnosticStatus.ERROR}
         for ch in self.channels.values():
-            t0, rx0, pub0 = ch.rate_window
-            dt = max(now - t0, 1e-6)
+            dt = max(now - ch.window_started, 1e-6)
+            ch.window_started = now
+            win = ch.health.close_window()
+            offset_s = None if ch.last_stamp_ns is None or ch.stale else \
+                (time.time_ns() - ch.last_stamp_ns) / 1e9
+            level, message = classify_health(win, ch.health.published, ch.stale,
+                                             ch.hysteresis.near_singular,
+                                             ch.last_out_of_limits, offset_s)
             values = {
-                'motor_rate_hz': f"{(ch.received['motor'] - rx0['motor']) / dt:.1f}",
-                'encoder_rate_hz': f"{(ch.received['encoder'] - rx0['encoder']) / dt:.1f}",
-                'output_rate_hz': f'{(ch.published - pub0) / dt:.1f}',
+                'motor_rate_hz': f"{win.received['motor'] / dt:.1f}",
+                'encoder_rate_hz': f"{win.received['encoder'] / dt:.1f}",
+                'output_rate_hz': f'{win.published / dt:.1f}',
                 'received_motor': ch.received['motor'],
                 'received_encoder': ch.received['encoder'],
-                'published': ch.published,
+                'published': ch.health.published,
                 'last_skew_ms': ('n/a' if ch.last_skew_ns is None
                                  else f'{ch.last_skew_ns / 1e6:.3f}'),
                 'time_since_last_motor_s': f"{self._silence_s(ch, 'motor'):.3f}",
                 'time_since_last_encoder_s': f"{self._silence_s(ch, 'encoder'):.3f}",
-                'near_singular': ch.near_singular,
+                'near_singular': ch.hysteresis.near_singular,
                 'stale': ch.stale,
                 # Wall clock minus the last input stamp: large when the drivers' clock is
                 # not synchronised with this machine's (their stamps are still used).
@@ -507,7 +528,7 @@ class KinematicsNode(Node):
                 values['latency_stamp_to_publish_p50_ms'] = f'{lat[0]:.3f}'
                 values['latency_stamp_to_publish_p99_ms'] = f'{lat[1]:.3f}'
                 ch.latency_ns.clear()
-            for reason in REJECTION_REASONS + ('malformed', 'non_finite_output'):
+            for reason in REJECTION_REASONS:
                 values[f'rejected_{reason}'] = ch.rejected[reason]
             for note in NOTE_REASONS:
                 values[f'noted_{note}'] = ch.noted[note]
@@ -516,32 +537,9 @@ class KinematicsNode(Node):
                 values['manipulability'] = f'{float(idx.manipulability):.4f}'
                 values['translational_inverse_condition'] = \
                     f'{float(idx.translational_inverse_condition):.4f}'
-            ch.rate_window = (now, Counter(ch.received), ch.published)
-            level, message = self._health(ch)
             arr.status.append(conversions.diagnostic_status(
-                f'sinaflex_kinematics: {ch.name} handle', level, message, values))
+                f'sinaflex_kinematics: {ch.name} handle', levels[level][0], message, values))
         self.diag_pub.publish(arr)
-
-    def _health(self, ch):
-        if ch.stale:
-            return ERROR, 'stale: a driver is silent'
-        if ch.published == 0:
-            rejected = sum(ch.rejected.values())
-            if rejected:
-                return ERROR, f'no output: all {rejected} inputs rejected so far'
-            return WARN, 'waiting for both motor and encoder samples'
-        problems = []
-        if ch.near_singular:
-            problems.append('near singularity')
-        if ch.last_out_of_limits:
-            problems.append('joints out of limits')
-        if ch.last_stamp_ns is not None and \
-                abs(time.time_ns() - ch.last_stamp_ns) > 1_000_000_000 and not ch.stale:
-            problems.append('input stamps more than 1 s off this clock (clocks not in sync?)')
-        if sum(ch.rejected.values()):
-            problems.append('rejected: ' + ', '.join(f'{k} {v}' for k, v in
-                                                     sorted(ch.rejected.items())))
-        return (WARN, '; '.join(problems)) if problems else (OK, 'ok')
 
 
 def main(args=None):

@@ -24,8 +24,13 @@ def _align(o, n):
     return 4 + ((o - 4 + n - 1) // n) * n
 
 
-def decode_joint_state(buf):
-    """One JointState CDR payload -> dict; ValueError if it is malformed.
+class TooManyNames(ValueError):
+    """A JointState that declares more joint names than the reader accepts."""
+
+
+def decode_joint_state(buf, max_names=None):
+    """
+    Decode one JointState CDR payload into a dict; ValueError if it is malformed.
 
     Fields: sec, nanosec, frame_id, name (list), position, velocity, effort (float arrays),
     and for the bulk decoder: ``offsets`` of the float arrays and ``content``, the byte ranges
@@ -51,6 +56,8 @@ def decode_joint_state(buf):
         o += 4
         if count > len(buf):
             raise ValueError('name count larger than the message')
+        if max_names is not None and count > max_names:
+            raise TooManyNames(f'{count} joint names (more than {max_names})')
         names = []
         for _ in range(count):
             o = _align(o, 4)
@@ -81,20 +88,23 @@ def decode_joint_state(buf):
 
 
 class JointStateReader:
-    """Reads one stream's raw JointState payloads into (stamp [ns], names, positions).
+    """
+    Read one stream's raw JointState payloads into plain values.
 
     The first payload, and any whose structure differs from the last one's, is decoded in
     full (:func:`decode_joint_state`); a payload of the same length whose structural bytes
     (lengths, counts, frame id, names; not padding) equal the template's shares its names,
-    and only its stamp and positions are read: ~1 us instead of rclpy's ~20 us to build a
-    JointState object. Raises ValueError for a malformed payload.
+    and only its stamp and float arrays are read: ~1 us instead of rclpy's ~20 us to build a
+    JointState object. A payload declaring more than ``max_names`` names raises
+    TooManyNames before they are read; a malformed one raises ValueError.
     """
 
-    def __init__(self):
+    def __init__(self, max_names: int = 1000):
         self._template = None
+        self.max_names = max_names
 
     def read(self, buf):
-        """(stamp_ns, names (tuple), positions (list of float)) of one payload."""
+        """Return (sec, nanosec, names (tuple), positions, velocities, efforts) of a payload."""
         t = self._template
         if t is not None and len(buf) == t[0]:
             for a, b, ref in t[1]:
@@ -102,16 +112,19 @@ class JointStateReader:
                     break
             else:
                 sec, nsec = _STAMP.unpack_from(buf, 4)
-                return sec * 1_000_000_000 + nsec, t[2], list(t[3].unpack_from(buf, t[4]))
-        d = decode_joint_state(buf)
+                return (sec, nsec, t[2]) + tuple(
+                    s.unpack_from(buf, o) if s else () for s, o in t[3])
+        d = decode_joint_state(buf, self.max_names)
         names = tuple(d['name'])
         if d['little_endian']:
-            offset, count = d['offsets'][0]
             content = [(a, b, bytes(buf[a:b])) for a, b in _merged(d['content'])]
-            self._template = (len(buf), content, names, struct.Struct(f'<{count}d'), offset)
+            arrays = tuple((struct.Struct(f'<{k}d') if k else None, o)
+                           for o, k in d['offsets'])
+            self._template = (len(buf), content, names, arrays)
         else:
             self._template = None
-        return d['sec'] * 1_000_000_000 + d['nanosec'], names, d['position'].tolist()
+        return (d['sec'], d['nanosec'], names, tuple(d['position'].tolist()),
+                tuple(d['velocity'].tolist()), tuple(d['effort'].tolist()))
 
 
 class CdrFields:
