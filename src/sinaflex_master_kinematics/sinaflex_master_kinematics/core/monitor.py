@@ -22,7 +22,8 @@ from functools import partial
 import math
 from typing import Dict, Mapping, NamedTuple, Optional, Sequence, Tuple
 
-from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS, ConsoleGeometry
+from sinaflex_master_kinematics.core.geometry import (ENCODER_JOINTS, MOTOR_JOINTS,
+                                                      ConsoleGeometry)
 
 NS_PER_S = 1_000_000_000
 # builtin_interfaces/Time.sec is an int32: the largest stamp an output can carry.
