@@ -87,6 +87,7 @@ class Harness:
                                                         in_qos)
                      for h in handles for s in ('motor', 'encoder')}
         self._never = Future()
+        self.outputs = tuple(outputs)
         self.received = collections.defaultdict(list)
         for h in handles:
             for topic in outputs:
@@ -121,14 +122,15 @@ class Harness:
         return predicate()
 
     def wait_for_node(self, handle='left', timeout=20.0):
-        """Publish valid pairs until the node answers (discovery done)."""
+        """Publish valid pairs until the node answers on every output (discovery done)."""
         stamp = time.time_ns()
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             stamp += 1_000_000
             self.publish(handle, 'motor', stamp, MOTOR, [0.0, 0.1, 0.3])
             self.publish(handle, 'encoder', stamp + 1000, ENCODER, [0.0, 0.2, 0.0, 0.1])
-            if self.spin_until(lambda: self.received[(handle, 'kinematics')], 0.2):
+            if self.spin_until(lambda: all(self.received[(handle, t)] for t in self.outputs),
+                               0.2):
                 return True
         return False
 

@@ -7,7 +7,7 @@ recomputed exactly as it was computed live. The samples come validated from
 
 Policies (``HandlePairer.policy``):
 
-- ``cycle`` (default): one output per driver cycle. A sample waits for the other stream's
+- ``cycle`` (the node's default): one output per driver cycle. A sample waits for the other stream's
   sample of the same cycle (stamps within ``max_skew_ns``) and the two are paired once. A
   sample whose partner does not come (the other stream missed the cycle, or is silent) is
   paired with the other stream's latest sample when its own stream's next sample arrives,
@@ -97,7 +97,7 @@ class HandlePairer:
     only for the cycle policy's timeout.
     """
 
-    policy: str = 'cycle'
+    policy: str = 'on_any'
     max_skew_ns: int = 20_000_000
     # A stamp this far behind the stream's last one is a driver restart or a clock reset,
     # not a late sample: both streams start afresh (noted as STAMP_RESET) instead of every
