@@ -13,7 +13,7 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -26,8 +26,12 @@ from sinaflex_master_kinematics.ros.conversions import make_joint_state
 MOTOR = ('theta1', 'theta2', 'theta3')
 ENCODER = ('yaw', 'pitch', 'roll', 'gripper')
 OUTPUTS = {'measured_cp': PoseStamped, 'rcm/measured_cp': PoseStamped,
-           'jacobian': Float64MultiArray, 'kinematics': HandleKinematics,
-           'dexterity': Dexterity, 'gripper/measured_js': JointState}
+           'measured_js': JointState, 'spatial/jacobian': Float64MultiArray,
+           'body/jacobian': Float64MultiArray, 'rcm/jacobian': Float64MultiArray,
+           'kinematics': HandleKinematics, 'dexterity': Dexterity,
+           'gripper/measured_js': JointState}
+# Published only when the driver sends joint velocities (not in every test's outputs).
+MEASURED_CV = {'measured_cv': TwistStamped}
 
 
 def random_domain_id():
@@ -91,7 +95,7 @@ class Harness:
         self.received = collections.defaultdict(list)
         for h in handles:
             for topic in outputs:
-                kind = OUTPUTS[topic]
+                kind = {**OUTPUTS, **MEASURED_CV}[topic]
                 # raw: the serialized bytes (deserialize_message later), cheaper on arrival.
                 self.node.create_subscription(
                     kind, f'{h}/{topic}',
@@ -101,9 +105,11 @@ class Harness:
                                       lambda m: self.received['diagnostics'].append(
                                           (time.monotonic(), m)), 10)
 
-    def publish(self, handle, stream, stamp_ns, names, positions):
+    def publish(self, handle, stream, stamp_ns, names, positions, velocities=()):
         """Publish one driver sample."""
-        self.pubs[(handle, stream)].publish(make_joint_state(stamp_ns, names, positions))
+        msg = make_joint_state(stamp_ns, names, positions)
+        msg.velocity = [float(v) for v in velocities]
+        self.pubs[(handle, stream)].publish(msg)
 
     def spin(self, seconds):
         """Process callbacks for a while (in the executor's loop, not one event at a time)."""
@@ -129,8 +135,8 @@ class Harness:
             stamp += 1_000_000
             self.publish(handle, 'motor', stamp, MOTOR, [0.0, 0.1, 0.3])
             self.publish(handle, 'encoder', stamp + 1000, ENCODER, [0.0, 0.2, 0.0, 0.1])
-            if self.spin_until(lambda: all(self.received[(handle, t)] for t in self.outputs),
-                               0.2):
+            if self.spin_until(lambda: all(self.received[(handle, t)] for t in self.outputs
+                                           if t in OUTPUTS), 0.2):
                 return True
         return False
 

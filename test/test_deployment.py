@@ -171,10 +171,11 @@ def test_params_file_matches_the_declared_parameters():
     params = yaml.safe_load(open(os.path.join(SRC, 'sinaflex_master_kinematics', 'config',
                                               'kinematics_node.yaml')))
     declared = params['sinaflex_kinematics']['ros__parameters']
-    node_src = open(os.path.join(SRC, 'sinaflex_master_kinematics',
-                                 'sinaflex_master_kinematics', 'ros', 'kinematics_node.py')).read()
-    in_code = set(re.findall(r"^\s+d\('([a-z_0-9]+)'", node_src, re.M))
-    assert set(declared) == in_code
+    # The node declares its parameters from one table (ros/node_parameters.py), plus the
+    # handles' joint names.
+    from sinaflex_master_kinematics.ros.node_parameters import PARAMETERS
+    table = {p.name for p in PARAMETERS}
+    assert set(declared) == table | set(declared['handles'])
 
 
 def test_dockerfile_is_jazzy_and_runs_the_launch_file():

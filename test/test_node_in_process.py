@@ -101,7 +101,7 @@ def test_run_node_freezes_what_start_up_built_before_spinning():
         def destroy_node(self):
             pass
     try:
-        assert run_node(['x'], Node, OneSliceExecutor) == 0
+        assert run_node(["x"], Node, lambda _node: OneSliceExecutor()) == 0
     finally:
         gc.unfreeze()
     # The interpreter, numpy and rclpy alone are tens of thousands of objects.

@@ -7,8 +7,8 @@ recomputed exactly as it was computed live. The samples come validated from
 
 Policies (``HandlePairer.policy``):
 
-- ``cycle`` (the node's default): one output per driver cycle. A sample waits for the other stream's
-  sample of the same cycle (stamps within ``max_skew_ns``) and the two are paired once. A
+- ``cycle`` (the node's default): one output per driver cycle. A sample waits for the other
+  stream's sample of the same cycle (stamps within ``max_skew_ns``) and the two are paired once. A
   sample whose partner does not come (the other stream missed the cycle, or is silent) is
   paired with the other stream's latest sample when its own stream's next sample arrives,
   or when ``expire(now_ns)`` finds it older than ``timeout_ns`` (the node calls that from a

@@ -156,7 +156,7 @@ def main(args=None):
         print(f'console_simulator: sent {node.sent} messages, dropped {node.dropped}',
               file=sys.stderr)
 
-    def make_executor():
+    def make_executor(_node):
         # Timers in C++: half the CPU of the SingleThreadedExecutor at 1 kHz (37 -> 19 %),
         # which the node, sharing the machine, gets back.
         from rclpy.experimental import EventsExecutor

@@ -2,10 +2,11 @@
 part of the pure core)."""
 
 import gc
+import os
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 
 
@@ -32,19 +33,42 @@ def spin_until_shutdown(executor, period_s: float = 1.0):
             break
 
 
+def make_executor(kind: str = 'events', realtime_priority: int = 0, logger=None):
+    """
+    Return an EventsExecutor ('events') or a SingleThreadedExecutor ('single').
+
+    ``realtime_priority`` > 0 first puts the process under SCHED_FIFO at that priority, as
+    ros2_control does for its loop: then the node is not held off by ordinary processes (the
+    simulator, a recorder) long enough to overflow its queues. Without the privilege it
+    says so (``logger.warn``) and runs with the normal scheduler.
+    """
+    if realtime_priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime_priority))
+        except OSError as exc:
+            if logger is not None:
+                logger.warn(f'cannot set SCHED_FIFO priority {realtime_priority} ({exc}); '
+                            f'running with the normal scheduler')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def run_node(argv, make_node, make_executor, on_exit=None) -> int:
     """``rclpy.init``, spin one node until shutdown, clean up (the Jazzy idiom); the exit code.
 
     Ctrl-C and an external shutdown end it quietly (0). A SystemExit from the node ends it
     with its integer code, or, carrying a message, prints the message and returns 1.
-    ``on_exit(node)`` runs before the node is destroyed (a closing summary, for instance).
+    ``make_executor(node)`` gives the executor. ``on_exit(node)`` runs before the node is
+    destroyed (a closing summary, for instance).
     """
     rclpy.init(args=argv)
     node = None
     code = 0
     try:
         node = make_node()
-        executor = make_executor()
+        executor = make_executor(node)
         executor.add_node(node)
         # Everything built so far (modules, the generated programs, the node: ~42,000
         # objects) lives until exit. Frozen, it is not scanned again: a full collection, which

@@ -1,0 +1,248 @@
+"""
+One handle's state in the kinematics node: its rules, counters, publishers and encoders.
+
+The node (kinematics_node.py) owns one HandleChannel per handle; the rules come from the core
+(validation, pairing, hysteresis, health in core.monitor and core.pairing), the bytes from
+the wire encoders, so nothing here decides anything about the kinematics.
+"""
+
+from collections import deque
+import math
+import time
+
+import numpy as np
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
+
+from sinaflex_master_kinematics.core.crtk import body_jacobian, ee_twist_base
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import KINEMATIC_JOINTS
+from sinaflex_master_kinematics.core import monitor
+from sinaflex_master_kinematics.core.kinematics import link_points, quaternion_from_rotation
+from sinaflex_master_kinematics.core.monitor import (NOTE_REASONS, REJECTION_REASONS,
+                                                     HandleHealth, SampleValidator,
+                                                     SingularityHysteresis, classify_health)
+from sinaflex_master_kinematics.core.pairing import HandlePairer
+from sinaflex_master_kinematics.core.urdf import urdf_joint_positions
+from sinaflex_master_kinematics.ros import conversions
+from sinaflex_master_kinematics.wire import encoders
+from sinaflex_master_kinematics.wire.joint_state_cdr import JointStateReader
+
+# key -> (topic under the handle's namespace, message type). Every output is reliable,
+# keep last output_depth, volatile; one message per paired sample (per driver cycle).
+OUTPUTS = {
+    'cp': ('measured_cp', PoseStamped),                     # EE pose, base frame
+    'rcm_cp': ('rcm/measured_cp', PoseStamped),             # RCM position, EE axes
+    'js': ('measured_js', JointState),                      # the six joints, driver names
+    'cv': ('measured_cv', TwistStamped),                    # EE twist, base axes
+    'spatial_jacobian': ('spatial/jacobian', Float64MultiArray),   # EE point, base axes
+    'body_jacobian': ('body/jacobian', Float64MultiArray),  # EE point, EE axes
+    'rcm_jacobian': ('rcm/jacobian', Float64MultiArray),    # paper eq (8), base axes
+    'kinematics': ('kinematics', HandleKinematics),
+    'dexterity': ('dexterity', Dexterity),
+    'gripper': ('gripper/measured_js', JointState),
+}
+
+
+_LEVELS = {monitor.OK: DiagnosticStatus.OK, monitor.WARN: DiagnosticStatus.WARN,
+           monitor.ERROR: DiagnosticStatus.ERROR}
+
+
+class HandleChannel:
+    """Runtime state of one handle (see the module doc)."""
+
+    def __init__(self, name, model, p, joint_names):
+        self.name, self.model = name, model
+        self.pairer = HandlePairer(p['pairing_policy'], int(round(p['max_skew_s'] * 1e9)),
+                                   int(round(p['stamp_reset_s'] * 1e9)),
+                                   int(round(p['pairing_timeout_s'] * 1e9)))
+        self.hysteresis = SingularityHysteresis(p['singularity_index'],
+                                                p['singularity_enter_threshold'],
+                                                p['singularity_leave_threshold'])
+        one_topic = p['input_topics'] == 'joint_states'
+        self.validators = {s: SampleValidator(model.geometry, s, joint_names,
+                                              note_unknown=not one_topic)
+                           for s in ('motor', 'encoder')}
+        self.readers = {'motor': JointStateReader(), 'encoder': JointStateReader()}
+        self.health = HandleHealth()
+        self.rejected, self.noted, self.received = (self.health.rejected, self.health.noted,
+                                                    self.health.received)
+        self.last_skew_ns = self.last_state = self.last_stamp_ns = None
+        self.last_input_monotonic = {'motor': None, 'encoder': None}
+        self.stale = self.last_out_of_limits = False
+        self.latency_ns = deque(maxlen=20000)     # input stamp -> publish [ns], this window
+        # Before the first sample the channel's creation counts as the last input.
+        self.started = self.window_started = time.monotonic()
+        frame = p['base_frame']
+        self.pose = encoders.PoseStampedEncoder(frame)
+        self.twist = encoders.TwistStampedEncoder(frame)
+        self.jacobian = encoders.JacobianEncoder()
+        self.dexterity = encoders.DexterityEncoder(frame, name)
+        self.joints = encoders.JointStateEncoder([joint_names[j] for j in KINEMATIC_JOINTS],
+                                                 frame)
+        self.gripper = encoders.JointStateEncoder([f'{name}_gripper'], frame)
+        self.publishers, self.listening = {}, {k: False for k in OUTPUTS}
+
+    def apply_parameters(self, p):
+        """Take the new values of the parameters that may change while running."""
+        self.pairer.max_skew_ns = int(round(p['max_skew_s'] * 1e9))
+        self.pairer.reset_after_ns = int(round(p['stamp_reset_s'] * 1e9))
+        self.hysteresis.enter = p['singularity_enter_threshold']
+        self.hysteresis.leave = p['singularity_leave_threshold']
+
+    def refresh_listening(self):
+        """Note which outputs have subscribers (outputs nobody reads are not built)."""
+        self.listening = {k: p.get_subscription_count() > 0 for k, p in self.publishers.items()}
+
+    def wants_ee_jacobian(self, paired) -> bool:
+        """Return whether an output of this sample needs the EE Jacobian."""
+        L = self.listening
+        return L['kinematics'] or L['spatial_jacobian'] or L['body_jacobian'] or \
+            (L['cv'] and bool(paired.qd))
+
+    def publish(self, paired, state, within, frame):
+        """Publish every listened-to output of one computed sample."""
+        L, P, t = self.listening, self.publishers, paired.stamp_ns
+        near, idx = self.hysteresis.near_singular, state.indices
+        if L['dexterity']:
+            P['dexterity'].publish(self.dexterity.encode(
+                t, float(idx.manipulability), float(idx.translational_inverse_condition),
+                float(idx.rotational_inverse_condition), float(idx.sigma_min), near, within))
+        if L['cp'] or L['rcm_cp'] or L['kinematics']:
+            quat = quaternion_from_rotation(state.R_base_ee)
+            if L['cp']:
+                P['cp'].publish(self.pose.encode(t, state.p_base_ee_m.tolist(), quat.tolist()))
+            if L['rcm_cp']:
+                P['rcm_cp'].publish(self.pose.encode(t, state.p_base_rcm_m.tolist(),
+                                                     quat.tolist()))
+        if L['js']:
+            P['js'].publish(self.joints.encode(t, paired.q, paired.qd, paired.effort))
+        if L['cv'] and paired.qd:
+            P['cv'].publish(self.twist.encode(t, ee_twist_base(state.jacobian_ee_base,
+                                                               paired.qd).tolist()))
+        if L['spatial_jacobian']:
+            P['spatial_jacobian'].publish(self.jacobian.encode(
+                state.jacobian_ee_base.ravel().tolist()))
+        if L['body_jacobian']:
+            P['body_jacobian'].publish(self.jacobian.encode(
+                body_jacobian(state.R_base_ee, state.jacobian_ee_base).ravel().tolist()))
+        if L['rcm_jacobian']:
+            P['rcm_jacobian'].publish(self.jacobian.encode(
+                state.jacobian_rcm_base.ravel().tolist()))
+        if L['kinematics']:
+            header = conversions.make_header(t, frame)
+            kin = conversions.handle_kinematics(header, self.name, state, paired.gripper_rad,
+                                                near, quat)
+            kin.within_limits = within
+            P['kinematics'].publish(kin)
+        if L['gripper']:
+            P['gripper'].publish(self.gripper.encode(t, (paired.gripper_rad,)))
+
+    def silence_s(self, stream=None) -> float:
+        """Return the seconds since the last input of a stream (of the quieter when None)."""
+        now = time.monotonic()
+        streams = [stream] if stream else list(self.last_input_monotonic)
+        return max(now - (self.last_input_monotonic[s] or self.started) for s in streams)
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Close the diagnostics window; return the handle's status judged over it."""
+        now = time.monotonic()
+        dt, self.window_started = max(now - self.window_started, 1e-6), now
+        win = self.health.close_window()
+        offset_s = None if self.last_stamp_ns is None or self.stale else \
+            (time.time_ns() - self.last_stamp_ns) / 1e9
+        level, message = classify_health(win, self.health.published, self.stale,
+                                         self.hysteresis.near_singular,
+                                         self.last_out_of_limits, offset_s)
+        return conversions.diagnostic_status(f'sinaflex_kinematics: {self.name} handle',
+                                             _LEVELS[level][0], message,
+                                             self.diagnostic_values(win, dt))
+
+    def diagnostic_values(self, win, dt) -> dict:
+        """Return the key/values of this handle's diagnostics for one window."""
+        silence_s = self.silence_s
+        values = {
+            'motor_rate_hz': f"{win.received['motor'] / dt:.1f}",
+            'encoder_rate_hz': f"{win.received['encoder'] / dt:.1f}",
+            'output_rate_hz': f'{win.published / dt:.1f}',
+            'received_motor': self.received['motor'],
+            'received_encoder': self.received['encoder'],
+            'published': self.health.published,
+            'last_skew_ms': ('n/a' if self.last_skew_ns is None
+                             else f'{self.last_skew_ns / 1e6:.3f}'),
+            'time_since_last_motor_s': f"{silence_s('motor'):.3f}",
+            'time_since_last_encoder_s': f"{silence_s('encoder'):.3f}",
+            'near_singular': self.hysteresis.near_singular,
+            'stale': self.stale,
+            # Wall clock minus the last input stamp: large when the drivers' clock is not
+            # synchronised with this machine's (their stamps are still used).
+            'input_stamp_age_ms': ('n/a' if self.last_stamp_ns is None else
+                                   f'{(time.time_ns() - self.last_stamp_ns) / 1e6:.1f}'),
+        }
+        if self.latency_ns:
+            lat = sorted(self.latency_ns)
+            values['latency_stamp_to_publish_p50_ms'] = f'{lat[len(lat) // 2] / 1e6:.3f}'
+            values['latency_stamp_to_publish_p99_ms'] = \
+                f'{lat[min(len(lat) - 1, int(0.99 * len(lat)))] / 1e6:.3f}'
+            self.latency_ns.clear()
+        for reason in REJECTION_REASONS:
+            values[f'rejected_{reason}'] = self.rejected[reason]
+            values[f'window_rejected_{reason}'] = win.rejected[reason]
+        for note in NOTE_REASONS:
+            values[f'noted_{note}'] = self.noted[note]
+        if self.last_state is not None:
+            idx = self.last_state.indices
+            values['manipulability'] = f'{float(idx.manipulability):.4f}'
+            values['translational_inverse_condition'] = \
+                f'{float(idx.translational_inverse_condition):.4f}'
+        return values
+
+
+def handle_markers(channels, header) -> MarkerArray:
+    """Return the links and EE point of every handle's last configuration as markers."""
+    markers = MarkerArray()
+    for i, ch in enumerate(channels):
+        if ch.last_state is not None:
+            markers.markers.extend(conversions.handle_markers(
+                header, ch.name, link_points(ch.model, ch.last_state.q), 2 * i))
+    return markers
+
+
+def urdf_joint_state(channels, stamp) -> JointState:
+    """Return every handle's last configuration in the URDF's joint names (mimic included)."""
+    msg = JointState(header=Header(stamp=stamp))
+    for ch in channels:
+        if ch.last_state is not None:
+            for name, value in urdf_joint_positions(ch.model, ch.last_state.q).items():
+                msg.name.append(name)
+                msg.position.append(value)
+    return msg
+
+
+def compute_response(channels, request, response, p, stamp):
+    """Answer a compute_kinematics request (never raises: a bad request is a message)."""
+    ch = channels.get(request.handle)
+    q = np.array(request.joint_positions, dtype=float)
+    response.success = False
+    if ch is None:
+        response.message = f'unknown handle {request.handle!r} (serving {", ".join(channels)})'
+        return response
+    if not (np.isfinite(q).all() and math.isfinite(request.gripper_position)):
+        response.message = 'joint_positions and gripper_position must be finite'
+        return response
+    try:
+        state = evaluate(ch.model, q, characteristic_length_m=p['characteristic_length_m'])
+    except ValueError as exc:        # what finite joints cannot cause; never a crash
+        response.message = str(exc)
+        return response
+    response.kinematics = conversions.handle_kinematics(
+        Header(stamp=stamp, frame_id=p['base_frame']), ch.name, state,
+        request.gripper_position, False)
+    response.success = True
+    return response
