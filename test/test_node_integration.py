@@ -11,7 +11,7 @@ from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.geometry import load_geometry
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 
-from ros_harness import (ENCODER, MOTOR, Harness, random_domain_id, start_process,
+from ros_harness import (ENCODER, MOTOR, OUTPUTS, Harness, random_domain_id, start_process,
                          stop_process)
 
 pytestmark = pytest.mark.ros
@@ -73,8 +73,12 @@ def test_outputs_equal_the_core_for_both_handles(system):
             sent.append((handle, stamp + 1000, q))
         h.spin(0.01)
     for handle, stamp, q in sent:
-        assert h.spin_until(lambda: _find(h, handle, 'kinematics', stamp) is not None, 10)
-        expected = evaluate(models[handle], np.array(q))
+        # One message per output and driver cycle, on every topic (they arrive in any order).
+        stamped = [t for t in h.outputs if t in OUTPUTS and not t.endswith('jacobian')]
+        assert h.spin_until(lambda: all(_find(h, handle, t, stamp) is not None
+                                        for t in stamped), 10), \
+            [t for t in stamped if _find(h, handle, t, stamp) is None]
+        expected = evaluate(models[handle], np.array(q), ee_jacobian=True)
         kin = _find(h, handle, 'kinematics', stamp)
         assert kin.header.frame_id == 'console_base' and kin.handle == handle
         assert np.array_equal(np.asarray(kin.joint_positions), np.array(q))
@@ -94,9 +98,26 @@ def test_outputs_equal_the_core_for_both_handles(system):
             expected.indices.translational_inverse_condition)
         grip = _find(h, handle, 'gripper/measured_js', stamp)
         assert grip.position[0] == 0.1
-    # The Jacobian topic carries the same matrix, labelled, row-major.
-    _, arr = h.received[('left', 'jacobian')][-1]
-    assert arr.layout.dim[0].label.startswith('rows') and len(arr.data) == 36
+        js = _find(h, handle, 'measured_js', stamp)
+        assert js.name == list(MOTOR + ENCODER[:3]) and list(js.position) == q
+        assert list(js.velocity) == [] and list(js.effort) == []
+        assert js.header.frame_id == 'console_base'
+    # The Jacobian topics (no header) carry the matrices, labelled, row-major, one per cycle:
+    # the last one is the last configuration sent.
+    for handle in ('left', 'right'):
+        q = [q for hh, _, q in sent if hh == handle][-1]
+        expected = evaluate(models[handle], np.array(q), ee_jacobian=True)
+        R, J = expected.R_base_ee, expected.jacobian_ee_base
+        for topic, want in (('spatial/jacobian', J),
+                            ('body/jacobian', np.vstack((R.T @ J[:3], R.T @ J[3:]))),
+                            ('rcm/jacobian', expected.jacobian_rcm_base)):
+            def last():
+                got = h.received[(handle, topic)]
+                return got and np.allclose(np.array(got[-1][1].data).reshape(6, 6), want,
+                                           rtol=0, atol=1e-12)
+            assert h.spin_until(last, 5), (handle, topic)
+            arr = h.received[(handle, topic)][-1][1]
+            assert arr.layout.dim[0].label.startswith('rows') and len(arr.data) == 36
 
 
 def test_every_bad_input_is_counted_and_never_yields_nan(system):

@@ -69,7 +69,8 @@ def test_start_up_errors_end_with_one_line_and_exit_1(tmp_path):
         ['-p', "handles:=['left', 'left']"],
         ['-p', "handles:=['']"],
         ['-p', "base_frame:=''"],
-        ['-p', 'topic_prefix_format:={bad}'],
+        ['-p', 'topic_prefix_format:=x{handle'],
+        ['-p', 'topic_prefix_format:={bad}'],          # rcl's own YAML error
         ['-p', f'geometry_file:={bad_geometry}'],
         ['-p', 'geometry_file:=/nonexistent/geometry.yaml'],
         ['-p', 'input_topics:=both'],
@@ -81,10 +82,11 @@ def test_start_up_errors_end_with_one_line_and_exit_1(tmp_path):
              for args in cases]
     for args, proc in zip(cases, procs):
         out, err = proc.communicate(timeout=60)
-        lines = [x for x in (out + err).splitlines() if x.strip()]
+        # rcl logs its own line when it cannot parse an argument; then ours.
+        lines = [x for x in (out + err).splitlines() if x.strip() and '] [rcl]: ' not in x]
         assert proc.returncode == 1, (args, out, err)
         assert 'Traceback' not in out + err, (args, err)
-        assert len(lines) == 1 and lines[0].startswith('kinematics_node: '), (args, lines)
+        assert len(lines) == 1 and lines[0].startswith('kinematics_node'), (args, lines)
         assert len(lines[0]) < 400, lines[0]
 
 

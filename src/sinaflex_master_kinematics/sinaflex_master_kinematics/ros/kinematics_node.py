@@ -56,7 +56,8 @@ class KinematicsNode(Node):
                 raise GeometryError(f'handles {unknown} are not in the geometry (it defines '
                                     f'{list(self.geometry.handles)})')
         except (node_parameters.ParameterError, GeometryError) as exc:
-            raise SystemExit(f'kinematics_node: {exc}') from None
+            # One line, bounded, whatever the error text holds.
+            raise SystemExit(f'kinematics_node: {" ".join(str(exc).split())[:400]}') from None
         # Every repeated warning goes through this first (throttle.py: an rclpy logger call
         # costs ~200 us even when rclpy's own throttle then drops it).
         self._throttle = Throttle(p['log_throttle_s'])

@@ -63,7 +63,12 @@ def run_node(argv, make_node, make_executor, on_exit=None) -> int:
     ``make_executor(node)`` gives the executor. ``on_exit(node)`` runs before the node is
     destroyed (a closing summary, for instance).
     """
-    rclpy.init(args=argv)
+    try:
+        rclpy.init(args=argv)
+    except Exception as exc:  # noqa: BLE001 - rcl's own argument errors (RCLError)
+        detail = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
+        print(f'{os.path.basename(argv[0])}: bad ROS arguments ({detail})', file=sys.stderr)
+        return 1
     node = None
     code = 0
     try:
