@@ -1,4 +1,4 @@
-"""The node's parameter table: the YAML file, the checks, and start-up errors (one line, exit 1)."""
+"""The node's parameter table: the YAML file, the checks, start-up errors (one line, exit 1)."""
 
 import os
 import subprocess

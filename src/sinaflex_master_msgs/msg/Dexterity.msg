@@ -10,5 +10,8 @@ float64 translational_inverse_condition  # 1/cond of the 3x3 linear block J_v
 float64 rotational_inverse_condition     # 1/cond of the 3x6 angular block J_w
 float64 sigma_min               # smallest singular value of the full Jacobian (singularity distance)
 
-bool near_singular              # manipulability is below the warning threshold (hysteresis applied)
+# The index the node watches (parameter singularity_index, default translational:
+# translational_inverse_condition) dropped below singularity_enter_threshold (default 0.10)
+# and has not yet risen above singularity_leave_threshold (default 0.15).
+bool near_singular
 bool within_limits              # all joints inside their limits

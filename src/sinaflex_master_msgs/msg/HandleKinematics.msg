@@ -46,4 +46,7 @@ float64 rotational_inverse_condition     # 1/cond of the angular rows (J_w), uni
 # Validity flags.
 bool within_limits              # all seven joints inside the geometry's joint limits
 bool interference_free          # the parallelogram's theta2-theta3 rule holds
-bool near_singular              # manipulability below the warning threshold (with hysteresis)
+# The index the node watches (parameter singularity_index, default translational:
+# translational_inverse_condition) dropped below singularity_enter_threshold (default 0.10)
+# and has not yet risen above singularity_leave_threshold (default 0.15).
+bool near_singular
