@@ -1,12 +1,18 @@
 #!/usr/bin/env python3
-"""Benchmark of kinematics_node (run by hand: scripts/with-env python bench/node_bench.py).
+"""
+Benchmark of kinematics_node (run by hand: scripts/with-env python bench/node_bench.py).
 
-Simulator and node in separate processes (and this observer in a third, subscribed to
-H/dexterity best effort like dexterity_monitor; --reliable-observer for a reliable reader),
-both handles at RATE Hz per stream for DURATION s. Prints messages sent (simulator), received
-(node, from its diagnostics), published; input drops; end-to-end latency from the input stamp
-to the output's arrival here (p50/p99/max); the CPU % of the three processes; then, with
---find-max, the highest per-handle rate sustained without drops.
+Simulator and node in separate processes, and this observer in a third, both handles at RATE
+Hz per stream for DURATION s. The observer is by default a recorder: it subscribes RELIABLE
+to H/measured_cp, H/measured_js, H/spatial/jacobian and H/dexterity of both handles, as
+``ros2 bag record`` or a pose display would (--observer dexterity: H/dexterity only, best
+effort, as dexterity_monitor; --reliable-observer makes that one reliable). The simulator
+starts once the observer sees every node publisher, so every output the node publishes is
+owed to the observer. Prints messages sent (simulator), received (node, from its
+diagnostics), published; input drops and output losses (published minus received here, per
+topic); end-to-end latency from the input stamp to the output's arrival here (p50/p99/max);
+the CPU % of the three processes; then, with --find-max, the highest per-stream rate
+sustained without drops.
 """
 
 import argparse
@@ -24,6 +30,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'
 from ros_harness import Harness, random_domain_id, start_process, stop_process  # noqa: E402
 
 from rclpy.serialization import deserialize_message  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
 from sinaflex_master_msgs.msg import Dexterity  # noqa: E402
 
 from sinaflex_master_kinematics.ros.conversions import stamp_to_ns  # noqa: E402
@@ -79,34 +86,38 @@ def probe_times(proc):
     return np.array([int(x) for x in out.split()]) / 1e3
 
 
+RECORDED = ('measured_cp', 'measured_js', 'spatial/jacobian', 'dexterity')
+
+
 def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
-        best_effort_observer=True, save=None, params=()):
+        best_effort_observer=True, save=None, params=(), observer='recorder'):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
     reference = np.median(probe_times(host_probe(1.0, 0.002)))
-    rt_args = ['--realtime-priority', str(rt)] if rt else []
     nice_args = ['nice', '-n', str(nice)] if nice else []
-    node = start_process([*nice_args, 'kinematics_node', '--executor', executor, *rt_args,
-                          '--ros-args',
-                          '-p',
-                          f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0', '-p',
-                          f'input_depth:={depth}', *[a for p in params for a in ('-p', p)]],
+    node = start_process([*nice_args, 'kinematics_node', '--ros-args',
+                          '-p', f'executor:={executor}', '-p', f'realtime_priority:={rt}',
+                          '-p', f'pairing_policy:={policy}', '-p', 'markers_rate_hz:=0.0',
+                          '-p', f'input_depth:={depth}',
+                          *[a for p in params for a in ('-p', p)]],
                          domain, os.path.join(tmp, 'node.log'))
-    # The observer listens like a monitoring screen: the dexterity topic only.
-    # It stores the raw bytes and deserializes after the run: cheaper while the node runs.
-    # Best effort by default, as dexterity_monitor subscribes (the node's outputs stay
-    # reliable; the writer then keeps no acknowledgement state for that reader);
-    # --reliable-observer for a reader that wants every sample.
-    obs = Harness(domain, outputs=('dexterity',), events_executor=True, raw_outputs=True,
-                  reliable_outputs=not best_effort_observer)
-    time.sleep(1.0)
+    # The observer stores the raw bytes and deserializes after the run: cheaper while the
+    # node runs. A recorder reads reliable; the dexterity observer reads like a monitoring
+    # screen (best effort unless --reliable-observer).
+    topics = RECORDED if observer == 'recorder' else ('dexterity',)
+    reliable = observer == 'recorder' or not best_effort_observer
+    obs = Harness(domain, outputs=topics, events_executor=True, raw_outputs=True,
+                  reliable_outputs=reliable)
+    wanted = [f'/{h}/{t}' for h in ('left', 'right') for t in topics]
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not all(obs.node.count_publishers(t) for t in wanted):
+        obs.spin(0.1)
+    obs.spin(0.5)                  # and the node's next subscriber refresh (<= 50 ms)
     sim = start_process(['console_simulator', '--ros-args', '-p', f'rate_hz:={float(rate)}',
                          '-p', f'duration_s:={float(duration) + 1.0}', '-p',
                          'wait_for_subscribers:=true'],
                         domain, os.path.join(tmp, 'sim.log'))
-    obs.spin(1.0)                                   # warm-up (discovery, first samples)
-    for key in list(obs.received):
-        obs.received[key].clear()
+    obs.spin(1.0)                                   # warm-up (first samples)
     probe = host_probe(duration)
     c0, t0 = cpu_seconds(node.pid), time.monotonic()
     rss0 = rss_mib(node.pid)
@@ -136,6 +147,8 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
     wall_minus_mono = time.time_ns() - time.monotonic() * 1e9
     msgs = [(t, deserialize_message(m, Dexterity)) for h in ('left', 'right')
             for t, m in obs.received[(h, 'dexterity')]]
+    msgs += [(t, deserialize_message(m, PoseStamped)) for h in ('left', 'right')
+             for t, m in obs.received[(h, 'measured_cp')]]
     first = min(stamp_to_ns(m.header.stamp) for _, m in msgs)
     for t_rx, m in msgs:
         stamp = stamp_to_ns(m.header.stamp)
@@ -143,12 +156,15 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
         # waited in the queue while this process was not spinning).
         if stamp >= first + 1_000_000_000 and t_rx <= t_end:
             lat.append(wall_minus_mono + t_rx * 1e9 - stamp)
-            rows.append((stamp, m.handle == 'left'))
+            rows.append((stamp, getattr(m, 'handle', '') == 'left'))
     lat = np.array(lat) / 1e6
     if save:
         stamps = np.array(rows, dtype=np.int64).reshape(-1, 2)
         np.savez(save, stamp_ns=stamps[:, 0], left=stamps[:, 1], latency_ms=lat)
     diag = {h: obs.latest_diagnostics(h)[2] for h in ('left', 'right')}
+    # Every output published is owed to the observer (it matched before the first one).
+    lost = {t: sum(int(diag[h]['published']) - len(obs.received[(h, t)])
+                   for h in ('left', 'right')) for t in topics}
     obs.close()
     stop_process(node)
     sent = int(re.search(r'sent (\d+) messages', open(os.path.join(tmp, 'sim.log')).read())
@@ -159,7 +175,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
     # Per-second p99s from the node's diagnostics (the first window holds the start-up).
     node_p99 = float(np.median(node_lat[1:])) if len(node_lat) > 1 else float('nan')
     out = dict(rate=rate, sent=sent, received=received, published=published, node_p99=node_p99,
-               drops=sent - received, cpu=cpu, p50=np.percentile(lat, 50),
+               drops=sent - received, lost=lost, cpu=cpu, p50=np.percentile(lat, 50),
                p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat),
                rss_mib=(rss0, rss1), host_slowdown_p50=np.median(slowdown),
                host_slowdown_p90=np.percentile(slowdown, 90),
@@ -167,12 +183,11 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
     if not quiet:
         print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}, depth {depth}"
               f"{f', SCHED_FIFO {rt}' if rt else ''}{f', nice {nice}' if nice else ''}, "
-              f"{'best-effort' if best_effort_observer else 'reliable'} observer: "
-              f"sent {sent}, node "
-              f"received {received}, published {published} outputs (the observer listens to "
-              f"H/dexterity only; the node skips topics nobody subscribes to), drops "
-              f"{sent - received}"
-              f" ({100 * (sent - received) / max(sent, 1):.2f} %); latency p50 "
+              f"{'reliable' if reliable else 'best-effort'} {observer} observer "
+              f"({', '.join(topics)}): sent {sent}, node received {received}, published "
+              f"{published} outputs, input drops {sent - received}"
+              f" ({100 * (sent - received) / max(sent, 1):.2f} %), outputs lost at the "
+              f"observer {lost}; latency p50 "
               f"{out['p50']:.2f} ms, p99 {out['p99']:.2f} ms, max {out['max']:.1f} ms "
               f"({len(lat)} outputs); inside the node (stamp to publish) p99 {node_p99:.2f} ms "
               f"(median of its 1-s windows); CPU: node {cpu:.0f} %, simulator {cpu_sim:.0f} %, "
@@ -188,7 +203,10 @@ def main():
     ap.add_argument('--rate', type=float, default=1000.0, help='Hz per stream (default 1000)')
     ap.add_argument('--duration', type=float, default=30.0, help='seconds (default 30)')
     ap.add_argument('--executor', choices=('single', 'events'), default='events')
-    ap.add_argument('--policy', default='on_any')
+    ap.add_argument('--policy', default='cycle')
+    ap.add_argument('--observer', choices=('recorder', 'dexterity'), default='recorder',
+                    help='recorder (default): reliable H/measured_cp, H/measured_js, '
+                         'H/spatial/jacobian, H/dexterity; dexterity: H/dexterity only')
     ap.add_argument('--depth', type=int, default=10, help="the node's input_depth")
     ap.add_argument('--realtime-priority', type=int, default=0, metavar='P',
                     help='run the node with SCHED_FIFO priority P (needs the right to)')
@@ -208,7 +226,8 @@ def main():
                          'latencies [ms] of the main run')
     args = ap.parse_args()
     opts = dict(depth=args.depth, rt=args.realtime_priority, nice=args.nice,
-                best_effort_observer=not args.reliable_observer, params=args.param)
+                best_effort_observer=not args.reliable_observer, params=args.param,
+                observer=args.observer)
     run(args.rate, args.duration, args.executor, args.policy, save=args.save, **opts)
     if args.find_max:
         # Strictly without drops, and (for comparison with earlier figures) below 0.1 %.
@@ -216,7 +235,7 @@ def main():
         clean = True                     # every rate so far without a single drop
         for rate in (250, 500, 750, 1000, 1500, 2000, 3000):
             r = run(rate, 10.0, args.executor, args.policy, **opts)
-            clean = clean and r['drops'] == 0
+            clean = clean and r['drops'] == 0 and not any(r['lost'].values())
             if clean:
                 best = rate
             if r['drops'] > 0.001 * r['sent']:

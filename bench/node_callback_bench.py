@@ -49,6 +49,9 @@ def main():
     ap.add_argument('--ticks', type=int, default=5000, help='simulator ticks (4 messages each)')
     ap.add_argument('--all-outputs', action='store_true',
                     help='as if every output topic had a subscriber (default: H/dexterity)')
+    ap.add_argument('--recorder', action='store_true',
+                    help="as if a recorder read H/measured_cp, H/measured_js, "
+                         "H/spatial/jacobian and H/dexterity")
     ap.add_argument('--profile', action='store_true', help='print a cProfile of one pass')
     ap.add_argument('--thrash-mib', type=float, nargs='*', default=[], metavar='M',
                     help='then time passes with M MiB written between two messages')
@@ -67,6 +70,7 @@ def main():
         for ch in channels.values():
             ch.pairer.latest = {'motor': None, 'encoder': None}
             ch.pairer.last_paired_stamp_ns = 0
+            ch.pairer.pending = None
         times = np.empty(len(work))
         clock = time.perf_counter_ns
         for i, (ch, stream, buf) in enumerate(work):
@@ -80,7 +84,9 @@ def main():
     one_pass()                                   # warm-up
     # After the warm-up: a channel's first input refreshes the subscriber counts (none here).
     for ch in channels.values():
-        ch.listening = {k: args.all_outputs or k == 'dexterity' for k in ch.listening}
+        recorded = ('cp', 'js', 'spatial_jacobian', 'dexterity') if args.recorder else \
+            ('dexterity',)
+        ch.listening = {k: args.all_outputs or k in recorded for k in ch.listening}
     best = None
     for _ in range(3):
         t = one_pass()
@@ -88,7 +94,9 @@ def main():
             best = t
     published = sum(ch.health.published for ch in channels.values())
     rejected = sum(sum(ch.rejected.values()) for ch in channels.values())
-    print(f"node callback, {'all outputs' if args.all_outputs else 'H/dexterity only'}: "
+    what = 'all outputs' if args.all_outputs else 'recorder topics' if args.recorder else \
+        'H/dexterity only'
+    print(f"node callback, {what}: "
           f"median {np.median(best):.1f} us, p99 {np.percentile(best, 99):.1f} us, max "
           f"{best.max():.0f} us per input message ({len(work)} messages, best of 3 passes; "
           f"{published} outputs, {rejected} rejected)")
