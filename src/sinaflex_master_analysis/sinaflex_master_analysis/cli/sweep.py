@@ -1,10 +1,12 @@
-"""The ``sweep`` verb: the paper's workspace sweep of one geometry."""
+"""The ``sweep`` verb: the paper's workspace sweep of one geometry (one process, no cluster)."""
 
 import os
+import threading
 import time
 
+from sinaflex_master_analysis.cli.cluster import check_grid
 from sinaflex_master_analysis.cli.common import (InputError, add_sweep_options, geometry_and_model,
-                                                 grid_of, output_folder, progress)
+                                                 output_folder, progress)
 
 
 def register(sub):
@@ -19,13 +21,51 @@ def register(sub):
     sw.set_defaults(func=run)
 
 
+def check_out_dir(path):
+    """Refuse an output folder whose summary.json (or report.html) is not a file."""
+    for name in ('summary.json', 'report.html', 'points.npz'):
+        target = os.path.join(path, name)
+        if os.path.lexists(target) and not os.path.isfile(target):
+            raise InputError(f'--out {path!r}: {name} there is not a regular file; choose '
+                             f'another folder or remove it')
+
+
+class _Ticking:
+    """A tqdm bar of steps whose elapsed time refreshes while a long step runs."""
+
+    def __init__(self, bar, period_s=0.5):
+        self.bar, self.period_s = bar, period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._tick, daemon=True)
+
+    def _tick(self):
+        while not self._stop.wait(self.period_s):
+            self.bar.refresh()
+
+    def step(self, name):
+        self.bar.set_postfix_str(name, refresh=False)
+        self.bar.update(1)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+
 def run(args, out):
     """The ``sweep`` subcommand."""
+    from tqdm import tqdm
+    import sys
+    from sinaflex_master_analysis.reports.workspace import (REPORT_STEPS, reading_statistics,
+                                                            write_report)
     from sinaflex_master_analysis.workspace.sweep import run_sweep
-    from sinaflex_master_analysis.reports.workspace import reading_statistics, write_report
     t_start = time.perf_counter()
     geometry, model = geometry_and_model(args)
-    grid = grid_of(geometry, args)
+    grid = check_grid(geometry, args)
+    check_out_dir(args.out)
     out_dir = output_folder(args.out)
     with progress(grid.full_size, f'sweep {args.handle}') as bar:
         result = run_sweep(model, grid, characteristic_length_m=args.characteristic_length,
@@ -33,10 +73,15 @@ def run(args, out):
     if result.q.shape[0] == 0:
         raise InputError('no grid point satisfies the interference rule; widen '
                          'interference.theta2_minus_theta3_rad or the theta2/theta3 limits')
-    readings, by_unit = reading_statistics(model, grid, args.characteristic_length,
-                                           result.readings)
-    summary = write_report(out_dir, model, grid, result, args.index, readings, by_unit,
-                           t_start, make_figures=not args.no_figures)
+    steps = 1 + (REPORT_STEPS if not args.no_figures else 3)
+    with tqdm(total=steps, desc='write', unit='step', disable=None, file=sys.stderr,
+              leave=False) as bar, _Ticking(bar) as ticking:
+        bar.set_postfix_str('readings per length unit', refresh=False)
+        readings, by_unit = reading_statistics(model, grid, args.characteristic_length,
+                                               result.readings)
+        ticking.step('readings')
+        summary = write_report(out_dir, model, grid, result, args.index, readings, by_unit,
+                               t_start, make_figures=not args.no_figures, step=ticking.step)
     ext = summary['extent_mm']
     out.write(
         f"{summary['points']:,} points ({summary['removed_by_interference']:,} removed by the "

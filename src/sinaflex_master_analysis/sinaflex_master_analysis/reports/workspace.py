@@ -109,9 +109,18 @@ def _status(ok):
     return '<span class="ok">yes</span>' if ok else '<span class="bad">no</span>'
 
 
+# Files write_report writes with figures (each reported to ``step`` once written).
+REPORT_STEPS = 8
+
+
 def write_report(out_dir, model, grid, result, index, readings, by_unit, t_start,
-                 make_figures=True):
-    """Write points.npz, figures and report.html, then summary.json last (atomically)."""
+                 make_figures=True, step=None):
+    """
+    Write points.npz, figures and report.html, then summary.json last (atomically).
+
+    ``step(name)`` is called after each file (REPORT_STEPS with figures, 3 without).
+    """
+    step = step or (lambda name: None)
     t_compute = result.elapsed_s
     values = result.readings[index]
     write_npz(os.path.join(out_dir, 'points.npz'), q=result.q,
@@ -119,6 +128,7 @@ def write_report(out_dir, model, grid, result, index, readings, by_unit, t_start
                                    [:result.q.shape[1]]),
               p_ee_m=result.p_ee_m, p_rcm_m=result.p_rcm_m,
               **{f'index_{k}': v for k, v in result.readings.items()})
+    step('points.npz')
     stats = index_statistics(values)
     figures = {}
     if make_figures:
@@ -126,23 +136,30 @@ def write_report(out_dir, model, grid, result, index, readings, by_unit, t_start
         figures['fig3_workspace.png'] = plots.workspace_cloud(
             result.p_ee_m, f'EE workspace, {model.name} handle ({len(values):,} points)',
             os.path.join(out_dir, 'fig3_workspace.png'))
+        step('fig3_workspace.png')
         figures['fig4_index_cloud.png'] = plots.index_cloud(
             result.p_ee_m, values, label, f'{label} over the workspace',
             os.path.join(out_dir, 'fig4_index_cloud.png'))
+        step('fig4_index_cloud.png')
         figures['fig5_iso_planes.png'] = plots.iso_planes(
             result.p_ee_m, values, label, os.path.join(out_dir, 'fig5_iso_planes.png'))
+        step('fig5_iso_planes.png')
         figures['histogram.png'] = plots.histogram(
             values, label, stats['gci'], os.path.join(out_dir, 'histogram.png'))
+        step('histogram.png')
         full = result.readings['manipulability']
         figures['histogram_full_jacobian.png'] = plots.histogram(
             full, 'manipulability of the full 6x6 J (metres)', float(full.mean()),
             os.path.join(out_dir, 'histogram_full_jacobian.png'))
+        step('histogram_full_jacobian.png')
     elapsed = {'compute': t_compute, 'total': time.perf_counter() - t_start}
     summary = build_summary(model, grid, result, index, readings, by_unit, elapsed)
     write_text_atomic(os.path.join(out_dir, 'report.html'),
                       render_html(summary, figures))
+    step('report.html')
     summary['elapsed_s']['total'] = time.perf_counter() - t_start
     write_json_atomic(os.path.join(out_dir, 'summary.json'), summary)
+    step('summary.json')
     return summary
 
 

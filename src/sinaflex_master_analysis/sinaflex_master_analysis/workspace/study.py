@@ -1,22 +1,25 @@
-"""Design study: how GCI, envelope and point count change with one or two geometry values."""
+"""Design study: how GCI, envelope and point count change with one or two geometry values.
 
-import csv
+The compute side only: the configurations (validated before anything runs) and the sweep of
+one configuration, a plain function that a worker process calls. jobs/study.py runs them on the
+cluster; reports/study.py writes the table and the figure.
+"""
+
 import itertools
-import os
 
 import numpy as np
 
-from sinaflex_master_kinematics.core.geometry import GeometryError, set_value
+from sinaflex_master_kinematics.core.geometry import GeometryError, set_value, validate_geometry
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 
-from sinaflex_master_analysis.reports import plots
-from sinaflex_master_analysis.reports.html import write_json_atomic, write_text_atomic
 from sinaflex_master_analysis.workspace.sweep import (envelope, index_statistics, make_grid,
                                                       run_sweep)
 
+MAX_CONFIGURATIONS = 200 * 200
+
 
 class StudyError(ValueError):
-    """An invalid --vary specification."""
+    """An invalid --vary specification or a study that cannot give an answer."""
 
 
 def parse_vary(spec: str):
@@ -39,10 +42,16 @@ def parse_vary(spec: str):
     return key.strip(), np.linspace(start, stop, count)
 
 
-def run_study(geometry, handle, varies, counts, index, roll_count=0, progress=None):
-    """One sweep per combination of the varied values; returns the table rows."""
+def study_configurations(geometry, varies):
+    """
+    Every combination of the varied values, as (values, validated geometry), in table order.
+
+    The first key varies slowest. StudyError names the first combination the geometry rejects.
+    """
     keys = [k for k, _ in varies]
-    rows = []
+    if len(set(keys)) != len(keys):
+        raise StudyError('--vary: the same key twice')
+    configs = []
     for combo in itertools.product(*[v for _, v in varies]):
         g = geometry
         try:
@@ -50,40 +59,42 @@ def run_study(geometry, handle, varies, counts, index, roll_count=0, progress=No
                 g = set_value(g, key, float(value))
         except GeometryError as exc:
             raise StudyError(str(exc)) from None
-        model = HandleModel.from_geometry(g, handle)
-        result = run_sweep(model, make_grid(g, counts, roll_count),
-                           points=('rcm', 'ee') if index == 'manipulability_ee' else ('rcm',))
-        stats = index_statistics(result.readings[index])
-        rows.append({**dict(zip(keys, map(float, combo))), 'points': int(result.q.shape[0]),
-                     'gci': stats['gci'], 'index_min': stats['min'], 'index_max': stats['max'],
-                     'fraction_above_0_44': stats['fraction_above_0_44'],
-                     'extent_mm': envelope(result.p_ee_m)['extent_mm'],
-                     'gci_full_jacobian': float(result.readings['manipulability'].mean())})
-        if progress is not None:
-            progress(1)
-    return rows
+        configs.append((tuple(float(v) for v in combo), g))
+    return configs
 
 
-def write_study(out_dir, varies, rows, index, meta):
-    """study.csv, study.json and study.png (GCI, envelope, points per value)."""
-    keys = [k for k, _ in varies]
-    with open(os.path.join(out_dir, 'study.csv'), 'w', newline='', encoding='utf-8') as f:
-        w = csv.writer(f)
-        w.writerow(keys + ['points', f'gci_{index}', 'index_min', 'index_max',
-                           'fraction_above_0_44', 'extent_x_mm', 'extent_y_mm', 'extent_z_mm',
-                           'gci_full_jacobian'])
-        for r in rows:
-            w.writerow([r[k] for k in keys] + [r['points'], r['gci'], r['index_min'],
-                                               r['index_max'], r['fraction_above_0_44'],
-                                               *r['extent_mm'], r['gci_full_jacobian']])
-    first = keys[0]
-    plots.study_plot([r[first] for r in rows], rows, first,
-                     os.path.join(out_dir, 'study.png'))
-    best = max(rows, key=lambda r: r['gci'])
-    write_json_atomic(os.path.join(out_dir, 'study.json'),
-                      {**meta, 'varied': keys, 'index': index, 'rows': rows, 'best': best})
-    write_text_atomic(os.path.join(out_dir, 'study.txt'), format_rows(keys, rows, index))
-    return best
+def evaluate_configuration(geometry_data, handle, counts, index, roll_count=0,
+                           characteristic_length_m=1.0):
+    """
+    Sweep one configuration (geometry as its dict) and return its table row.
+
+    The row has ``points`` = 0 and None for every statistic when the interference rule
+    leaves no grid point.
+    """
+    g = validate_geometry(geometry_data)
+    model = HandleModel.from_geometry(g, handle)
+    result = run_sweep(model, make_grid(g, counts, roll_count, force=True),
+                       characteristic_length_m=characteristic_length_m,
+                       points=('rcm', 'ee') if index == 'manipulability_ee' else ('rcm',))
+    n = int(result.q.shape[0])
+    if n == 0:
+        return {'points': 0, 'gci': None, 'index_min': None, 'index_max': None,
+                'fraction_above_0_44': None, 'extent_mm': [None, None, None],
+                'gci_full_jacobian': None}
+    stats = index_statistics(result.readings[index])
+    return {'points': n, 'gci': stats['gci'], 'index_min': stats['min'],
+            'index_max': stats['max'], 'fraction_above_0_44': stats['fraction_above_0_44'],
+            'extent_mm': envelope(result.p_ee_m)['extent_mm'],
+            'gci_full_jacobian': float(result.readings['manipulability'].mean())}
+
+
+def best_row(rows):
+    """The row with the highest GCI among those with points; StudyError when none has any."""
+    with_points = [r for r in rows if r['points'] > 0]
+    if not with_points:
+        raise StudyError('no grid point survives the interference rule in any configuration; '
+                         'widen interference.theta2_minus_theta3_rad or the varied ranges')
+    return max(with_points, key=lambda r: r['gci'])
 
 
 def format_rows(keys, rows, index):
@@ -92,6 +103,9 @@ def format_rows(keys, rows, index):
         + f"{'x mm':>8}{'y mm':>8}{'z mm':>8}"
     lines = [head]
     for r in rows:
-        lines.append(''.join(f'{r[k]:>28.4f}' for k in keys) + f"{r['points']:>10,}"
-                     f"{r['gci']:>22.4f}" + ''.join(f'{v:>8.1f}' for v in r['extent_mm']))
+        if r['points'] == 0:
+            stats = f"{'-':>22}" + f"{'-':>8}" * 3
+        else:
+            stats = f"{r['gci']:>22.4f}" + ''.join(f'{v:>8.1f}' for v in r['extent_mm'])
+        lines.append(''.join(f'{r[k]:>28.4f}' for k in keys) + f"{r['points']:>10,}" + stats)
     return '\n'.join(lines) + '\n'

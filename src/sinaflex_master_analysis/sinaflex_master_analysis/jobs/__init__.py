@@ -1,0 +1,1 @@
+"""The Dask layer: many-task jobs (study, optimize, fleet replay) on a distributed cluster."""

@@ -1,0 +1,154 @@
+"""
+Open a ``distributed.Client``, run keyed tasks on it, and report progress from the futures.
+
+By default a LocalCluster of worker processes with one thread each (the work is numpy); an
+address (``--scheduler tcp://HOST:PORT`` or ``DASK_SCHEDULER_ADDRESS``) connects to a cluster
+started with ``dask scheduler`` / ``dask worker`` instead. Tasks are named; results come back
+by name, so callers write them in their own fixed order whatever worker finished first.
+"""
+
+import contextlib
+from dataclasses import dataclass
+import logging
+import os
+import sys
+import uuid
+
+SCHEDULER_ENV = 'DASK_SCHEDULER_ADDRESS'
+CONNECT_TIMEOUT_S = 20
+
+
+class ClusterError(RuntimeError):
+    """The cluster cannot be reached or a task cannot be computed on it."""
+
+
+@dataclass(frozen=True)
+class TaskResult:
+    """What one task returned, and the address of the worker that computed it."""
+
+    value: object
+    worker: str
+
+
+def scheduler_address(option=None):
+    """The scheduler to connect to: the option, else $DASK_SCHEDULER_ADDRESS, else None."""
+    return option or os.environ.get(SCHEDULER_ENV) or None
+
+
+def default_worker_count():
+    """One worker process per core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:        # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@contextlib.contextmanager
+def open_client(scheduler=None, workers=None):
+    """
+    Yield a connected ``distributed.Client``; close it (and a local cluster) on exit.
+
+    ``scheduler``: an address, or None for a LocalCluster of ``workers`` processes
+    (default: one per core) with one thread each.
+    """
+    from distributed import Client, LocalCluster
+    address = scheduler_address(scheduler)
+    cluster = None
+    try:
+        if address:
+            try:
+                client = Client(address, timeout=CONNECT_TIMEOUT_S)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ClusterError(f'cannot reach the Dask scheduler at {address}: '
+                                   f'{exc}') from None
+        else:
+            cluster = LocalCluster(n_workers=workers or default_worker_count(),
+                                   threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+            client = Client(cluster)
+    except BaseException:
+        if cluster is not None:
+            cluster.close()
+        raise
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def client_description(client):
+    """The scheduler's address and the number of workers connected now."""
+    info = client.scheduler_info()
+    return {'scheduler': info.get('address') or client.scheduler.address,
+            'workers_connected': len(info.get('workers', {}))}
+
+
+def _call(fn, args):
+    # Runs on a worker: the result and who computed it (the last attempt, if Dask reran it
+    # after a worker died).
+    from distributed import get_worker
+    return TaskResult(fn(*args), get_worker().address)
+
+
+def progress_bar(total, desc, unit, client):
+    """A tqdm bar on stderr counting finished tasks, with the worker count beside it."""
+    from tqdm import tqdm
+    bar = tqdm(total=total, desc=desc, unit=unit, disable=None, file=sys.stderr, leave=False)
+    bar.set_postfix(workers=client_description(client)['workers_connected'], refresh=False)
+    return bar
+
+
+def run_tasks(client, fn, named_args, bar=None, on_result=None):
+    """
+    Run ``fn(*args)`` for every ``(name, args)`` on the cluster; return {name: TaskResult}.
+
+    Names must be unique. Each task gets a key unique to this call, so two runs sharing a
+    scheduler never share results. A worker that dies mid-task has its tasks rerun by the
+    scheduler; each name is gathered once. ``bar`` (tqdm-like) advances per finished task;
+    ``on_result(name, result)`` is called as they finish (in completion order).
+    A task's exception is re-raised here.
+    """
+    from distributed import as_completed
+    from distributed.client import FutureCancelledError
+    from distributed.scheduler import KilledWorker
+    names = [n for n, _ in named_args]
+    if len(set(names)) != len(names):
+        raise ValueError('task names must be unique')
+    token = uuid.uuid4().hex[:12]
+    futures = {}
+    for name, args in named_args:
+        fut = client.submit(_call, fn, tuple(args), key=f'{name}-{token}', pure=False)
+        futures[fut.key] = (name, fut)
+    results = {}
+    try:
+        for fut in as_completed([f for _, f in futures.values()]):
+            name = futures[fut.key][0]
+            try:
+                result = fut.result()
+            except KilledWorker as exc:
+                raise ClusterError(f'task {name}: its workers died repeatedly ({exc})') \
+                    from None
+            except FutureCancelledError:
+                raise ClusterError(f'task {name} was cancelled (the cluster went away)') \
+                    from None
+            results[name] = result
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(workers=client_description(client)['workers_connected'],
+                                refresh=False)
+            if on_result is not None:
+                on_result(name, result)
+    finally:
+        pending = [f for _, f in futures.values() if not f.done()]
+        if pending:
+            client.cancel(pending)
+        for _, f in futures.values():
+            f.release()
+    return results
+
+
+def workers_that_computed(results):
+    """Sorted addresses of the workers in ``results`` ({name: TaskResult})."""
+    return sorted({r.worker for r in results.values()})
