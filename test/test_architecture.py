@@ -45,7 +45,6 @@ KNOWN_VIOLATIONS = {
     ('sinaflex_master_analysis/replay/synthetic_session.py', 'kin.ros'),
     ('sinaflex_master_analysis/replay/output_bag.py', 'ROS:std_msgs'),
     ('sinaflex_master_analysis/replay/output_bag.py', 'kin.ros'),
-    ('sinaflex_master_analysis/workspace/study.py', 'ana.reports'),
 }
 
 

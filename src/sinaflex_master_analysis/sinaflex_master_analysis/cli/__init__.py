@@ -7,17 +7,18 @@ Examples::
     sinaflex-workspace sweep --out reports/workspace          # the paper's study
     sinaflex-workspace sweep --grid 5 5 5 8 8 --index manipulability --out /tmp/small
     sinaflex-workspace study --vary links.upper_arm_length_m=0.2:0.35:6 --out /tmp/study
+    sinaflex-workspace optimize --space tools/design_space.yaml --budget 1000 --out /tmp/opt
 """
 
 import argparse
 import sys
 
-from sinaflex_master_analysis.cli import replay, study, sweep, synthetic_bag
+from sinaflex_master_analysis.cli import optimize, replay, study, sweep, synthetic_bag
 from sinaflex_master_analysis.cli.common import (EXIT_DAMAGED, EXIT_INPUT, EXIT_INTERRUPTED,
                                                  InputError)
 
 __all__ = ['EXIT_DAMAGED', 'EXIT_INPUT', 'EXIT_INTERRUPTED', 'build_parser', 'main']
-VERBS = (sweep, study, replay, synthetic_bag)
+VERBS = (sweep, study, optimize, replay, synthetic_bag)
 
 
 def build_parser():

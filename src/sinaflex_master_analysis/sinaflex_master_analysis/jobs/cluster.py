@@ -64,7 +64,7 @@ def open_client(scheduler=None, workers=None):
         else:
             cluster = LocalCluster(n_workers=workers or default_worker_count(),
                                    threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address='127.0.0.1:0', silence_logs=logging.ERROR)
             client = Client(cluster)
     except BaseException:
         if cluster is not None:
@@ -85,10 +85,36 @@ def client_description(client):
             'workers_connected': len(info.get('workers', {}))}
 
 
+_MALLOC_TUNED = []
+
+
+def tune_malloc():
+    """
+    Undo the nanny's MALLOC_TRIM_THRESHOLD_ in this worker process (once; glibc only).
+
+    Dask's nanny sets it to 64 KiB so that workers hand memory back; that also fixes glibc's
+    mmap threshold at 128 KiB, so every temporary array of a sweep is a fresh mmap whose
+    pages fault in again: a default-grid sweep took 2x as long. A 32 MiB mmap threshold and
+    a 64 MiB trim threshold (glibc's own dynamic ceiling) let the heap reuse them.
+    """
+    if _MALLOC_TUNED:
+        return
+    _MALLOC_TUNED.append(True)
+    try:
+        import ctypes
+        libc = ctypes.CDLL('libc.so.6')
+        m_trim_threshold, m_mmap_threshold = -1, -3       # malloc.h
+        libc.mallopt(m_mmap_threshold, 32 << 20)
+        libc.mallopt(m_trim_threshold, 64 << 20)
+    except (OSError, AttributeError):
+        pass
+
+
 def _call(fn, args):
     # Runs on a worker: the result and who computed it (the last attempt, if Dask reran it
     # after a worker died).
     from distributed import get_worker
+    tune_malloc()
     return TaskResult(fn(*args), get_worker().address)
 
 

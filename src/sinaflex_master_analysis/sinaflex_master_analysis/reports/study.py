@@ -102,11 +102,11 @@ def write_study(out_dir, keys, rows, index, meta):
     write_text_atomic(os.path.join(out_dir, 'study.txt'), text)
     header = keys + ['points', f'GCI ({index})', 'min', 'max', 'above 0.44', 'x mm', 'y mm',
                      'z mm', 'worker']
-    body = [[r[k] for k in keys] + [r['points']] + [
-        '-' if r[c] is None else r[c] for c in ('gci', 'index_min', 'index_max',
-                                                'fraction_above_0_44')]
-        + ['-' if v is None else v for v in r['extent_mm']] + [r.get('worker', '')]
-        for r in rows]
+    stats = ('gci', 'index_min', 'index_max', 'fraction_above_0_44')
+    body = [[r[k] for k in keys] + [r['points']]
+            + ['-' if r[c] is None else r[c] for c in stats]
+            + ['-' if v is None else v for v in r['extent_mm']] + [r.get('worker', '')]
+            for r in rows]
     run = ', '.join(f'{k}: {meta[k]}' for k in ('scheduler', 'workers') if k in meta)
     write_text_atomic(os.path.join(out_dir, 'report.html'), page(
         'Design study', [('Figure', img(figure, 'study')), ('Table', table(header, body)),
@@ -114,4 +114,3 @@ def write_study(out_dir, keys, rows, index, meta):
     write_json_atomic(os.path.join(out_dir, 'study.json'),
                       {**meta, 'varied': keys, 'index': index, 'rows': rows, 'best': best})
     return best
-
