@@ -15,7 +15,8 @@ ROSDEP = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'matplotlib': 'pytho
 # No rosdep key: pip only, so they must be pinned in requirements/requirements.txt.
 # lz4 and zstandard (chunk decompression) come with mcap.
 PIP_ONLY = {'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support', 'rosbags': 'rosbags',
-            'lz4': 'lz4', 'zstandard': 'zstandard'}
+            'lz4': 'lz4', 'zstandard': 'zstandard', 'dask': 'dask', 'distributed': 'distributed',
+            'optuna': 'optuna'}
 STDLIB_OR_SELF = {'sinaflex_master_kinematics', 'sinaflex_master_analysis'}
 
 

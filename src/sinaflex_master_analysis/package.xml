@@ -14,8 +14,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <!-- mcap, mcap-ros2-support and rosbags have no rosdep key: they come from PyPI
-       (requirements/requirements.txt, installed by scripts/setup). -->
+  <!-- mcap, mcap-ros2-support, rosbags, dask, distributed and optuna come from PyPI at the
+       pinned versions (requirements/requirements.txt, installed by scripts/setup). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
