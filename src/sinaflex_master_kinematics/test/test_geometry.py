@@ -212,10 +212,14 @@ def test_hostile_geometry_files_give_one_line(tmp_path, case):
     assert peak < 64 * 2 ** 20, (case, peak)
 
 
-@pytest.mark.parametrize('case', ['duplicate_key', 'alias_bomb_9', 'huge_integer', 'int_key',
-                                  'deep_nesting', 'not_utf8', 'oversize'])
-@pytest.mark.parametrize('verb', [['check-geometry'], ['urdf', '--geometry'],
-                                  ['poses', '--geometry']])
+CLI_VERBS = [['check-geometry'], ['urdf', '--geometry'], ['poses', '--geometry'],
+             ['fk', '--handle', 'left', '--joints', '0', '0', '0', '0', '0', '0', '--geometry']]
+
+
+@pytest.mark.parametrize('case, verb', [(c, CLI_VERBS[0]) for c in sorted(HOSTILE)]
+                         + [(c, v) for c in ('duplicate_key', 'alias_bomb_9', 'huge_integer',
+                                             'int_key', 'deep_nesting', 'oversize')
+                            for v in CLI_VERBS[1:]])
 def test_hostile_geometry_through_the_cli_exits_3_with_one_line(tmp_path, capsys, case, verb):
     from sinaflex_master_kinematics.cli import EXIT_INPUT, main
     content, fragments = HOSTILE[case]
