@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from sinaflex_master_kinematics.core.geometry import KINEMATIC_JOINTS, validate_geometry
-from sinaflex_master_kinematics.core.jacobian import jacobian_ee_base, jacobian_rcm_base
+from sinaflex_master_kinematics.core.jacobian import (jacobian_ee_base, jacobian_in_ee_frame,
+                                                      jacobian_rcm_base)
 from sinaflex_master_kinematics.core.kinematics import HandleModel, forward_kinematics
 from sinaflex_master_kinematics.core.urdf import (console_urdf, rpy_from_rotation,
                                                   urdf_joint_names, urdf_joint_positions)
@@ -74,25 +75,37 @@ def _check_against_pinocchio(geometry, handles, q_by_handle, mimic):
         q6 = q_by_handle[h]
         fk = forward_kinematics(model, q6)
         j_rcm, j_ee = jacobian_rcm_base(model, q6), jacobian_ee_base(model, q6)
+        j_ee_body = jacobian_in_ee_frame(j_ee, fk.R_base_ee)
         f_rcm, f_ee = pmodel.getFrameId(f'{h}_rcm'), pmodel.getFrameId(f'{h}_ee')
-        errs = np.zeros(5)
-        for i in range(q6.shape[0]):
-            q = pin.neutral(pmodel)
-            for name, (idx_q, _) in independent.items():
-                if name in coupling:
-                    index, mult = coupling[name]
-                    q[idx_q] = mult * q6[i, index]
-            pin.computeJointJacobians(pmodel, pdata, q)
+        # q of Pinocchio's model, all rows at once: the URDF values from the mimic tags.
+        to_q = np.zeros((6, pmodel.nq))
+        for name, (idx_q, _) in independent.items():
+            if name in coupling:
+                to_q[coupling[name][0], idx_q] = coupling[name][1]
+        configs = pin.neutral(pmodel) + q6 @ to_q
+        n = q6.shape[0]
+        got = {'R': np.empty((n, 3, 3)), 'R_ee': np.empty((n, 3, 3)), 'p_rcm': np.empty((n, 3)),
+               'p_ee': np.empty((n, 3)), 'j_rcm': np.empty((n, 6, pmodel.nv)),
+               'j_ee': np.empty((n, 6, pmodel.nv)), 'j_body': np.empty((n, 6, pmodel.nv))}
+        local = pin.ReferenceFrame.LOCAL
+        for i in range(n):
+            pin.computeJointJacobians(pmodel, pdata, configs[i])
             pin.updateFramePlacements(pmodel, pdata)
             rcm, ee = pdata.oMf[f_rcm], pdata.oMf[f_ee]
-            jr = pin.getFrameJacobian(pmodel, pdata, f_rcm, lwa) @ chain
-            je = pin.getFrameJacobian(pmodel, pdata, f_ee, lwa) @ chain
-            errs = np.maximum(errs, (np.abs(rcm.rotation - fk.R_base_ee[i]).max(),
-                                     np.abs(rcm.translation - fk.p_base_rcm_m[i]).max(),
-                                     np.abs(ee.translation - fk.p_base_ee_m[i]).max(),
-                                     np.abs(jr - j_rcm[i]).max(), np.abs(je - j_ee[i]).max()))
-            # The EE frame has the RCM frame's axes (eq 5).
-            assert np.array_equal(ee.rotation, rcm.rotation)
+            got['R'][i], got['p_rcm'][i] = rcm.rotation, rcm.translation
+            got['R_ee'][i], got['p_ee'][i] = ee.rotation, ee.translation
+            got['j_rcm'][i] = pin.getFrameJacobian(pmodel, pdata, f_rcm, lwa)
+            got['j_ee'][i] = pin.getFrameJacobian(pmodel, pdata, f_ee, lwa)
+            # LOCAL: the EE point's twist in the EE frame's axes (the node's H/body/jacobian).
+            got['j_body'][i] = pin.getFrameJacobian(pmodel, pdata, f_ee, local)
+        # The EE frame has the RCM frame's axes (eq 5).
+        assert np.array_equal(got['R_ee'], got['R'])
+        errs = np.array([np.abs(got['R'] - fk.R_base_ee).max(),
+                         np.abs(got['p_rcm'] - fk.p_base_rcm_m).max(),
+                         np.abs(got['p_ee'] - fk.p_base_ee_m).max(),
+                         np.abs(got['j_rcm'] @ chain - j_rcm).max(),
+                         np.abs(got['j_ee'] @ chain - j_ee).max(),
+                         np.abs(got['j_body'] @ chain - j_ee_body).max()])
         worst[h] = errs
         assert errs.max() < TOL, (h, mimic, errs)
     return worst
