@@ -1,33 +1,49 @@
 #!/usr/bin/env python3
-"""Benchmark of the kinematics core.
+"""Benchmark of the kinematics core, with Pinocchio as the anchor.
 
-Run by hand: scripts/with-env python bench/kinematics_bench.py
+Run by hand, one benchmark at a time on the machine:
+  flock /tmp/bench.lock scripts/with-env python bench/kinematics_bench.py [--json]
 
 Prints
-- scalar latency of one evaluation (FK + RCM Jacobian + all indices, then with the EE
-  Jacobian as well) [us], median/p99,
-- batched throughput over 508,200 random configurations [configurations/s, wall time] with
-  and without keeping the (N, 6, 6) Jacobians, and the peak memory of each batch (tracemalloc),
-- the time of each stage of the batch, and the arrowhead solver against LAPACK.
+- the first call's cost in a fresh process (compilation, or loading numba's cache),
+- scalar latency of one evaluation from Python, result object included (FK + RCM Jacobian +
+  every index; then with the EE Jacobian as well) [us], median / p99,
+- Pinocchio on the same handle (its URDF from core/urdf.py): forward kinematics, the RCM
+  frame's Jacobian and an SVD of it, one configuration from Python [us],
+- 508,200 random configurations through evaluate (without and with the (N, 6, 6) Jacobians,
+  the numba threads in use) and through Pinocchio in a Python loop (a 20,000 sample, scaled),
+- the default workspace sweep's compute (run_sweep, 508,200 grid points).
+``--json`` prints one line instead: {"scalar_median_us", "scalar_p99_us", "batch_508200_s",
+"sweep_compute_s"} (best of the repeats for the batch and the sweep).
 """
 
 import argparse
+import json
 import os
 import platform
+import subprocess
+import sys
 import time
-import timeit
-import tracemalloc
 
+import numba
 import numpy as np
 
-from sinaflex_master_kinematics.core import dexterity
-from sinaflex_master_kinematics.core.dexterity import gram_singular_values
 from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.geometry import load_geometry
-from sinaflex_master_kinematics.core.jacobian import rcm_jacobian_entries
-from sinaflex_master_kinematics.core.kinematics import (HandleModel, assemble, forward_kinematics,
-                                                        joint_trig)
-from sinaflex_master_kinematics.core.straight_line import batch_program
+from sinaflex_master_kinematics.core.kinematics import HandleModel
+
+FIRST_CALL = r'''
+import time
+t0 = time.perf_counter()
+import numpy as np
+from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.kinematics import HandleModel
+model = HandleModel.from_geometry(load_geometry(), 'right')
+t1 = time.perf_counter()
+evaluate(model, np.full(6, 0.3), ee_jacobian=True)
+print(t1 - t0, time.perf_counter() - t1)
+'''
 
 
 def machine():
@@ -37,96 +53,126 @@ def machine():
             cpu = next(ln.split(':', 1)[1].strip() for ln in f if ln.startswith('model name'))
     except (OSError, StopIteration):
         pass
-    return (f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, '
-            f'numpy {np.__version__}')
+    load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
+    return (f'{cpu}, {os.cpu_count()} cores (load {load:.1f}), Python '
+            f'{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}')
+
+
+def first_call():
+    """(import + model, first evaluate) [s] in a fresh process."""
+    out = subprocess.run([sys.executable, '-c', FIRST_CALL], capture_output=True, text=True,
+                         check=True).stdout.split()
+    return float(out[0]), float(out[1])
+
+
+def scalar_latency(model, qs, ee):
+    clock = time.perf_counter_ns
+    for q in qs[:500]:
+        evaluate(model, q, ee_jacobian=ee)
+    t = np.empty(len(qs))
+    for i, q in enumerate(qs):
+        t0 = clock()
+        evaluate(model, q, ee_jacobian=ee)
+        t[i] = clock() - t0
+    return t / 1e3
+
+
+def pinocchio_case(geometry):
+    """(per-call latencies [us], seconds per configuration in a loop), or None without pin."""
+    try:
+        import pinocchio as pin
+    except ImportError:
+        return None
+    from sinaflex_master_kinematics.core.urdf import console_urdf
+    pmodel = pin.buildModelFromXML(console_urdf(geometry, ('right',)), mimic=True)
+    pdata = pmodel.createData()
+    frame = pmodel.getFrameId('right_rcm')
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    qs = [pin.randomConfiguration(pmodel) for _ in range(20_000)]
+
+    def one(q):
+        pin.forwardKinematics(pmodel, pdata, q)
+        pin.updateFramePlacement(pmodel, pdata, frame)
+        J = pin.computeFrameJacobian(pmodel, pdata, q, frame, lwa)
+        return np.linalg.svd(J, compute_uv=False)
+    for q in qs[:500]:
+        one(q)
+    clock = time.perf_counter_ns
+    t = np.empty(len(qs))
+    for i, q in enumerate(qs):
+        t0 = clock()
+        one(q)
+        t[i] = clock() - t0
+    t0 = time.perf_counter()
+    for q in qs:
+        one(q)
+    return t / 1e3, (time.perf_counter() - t0) / len(qs)
+
+
+def best_of(repeat, fn):
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), max(times)
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--n', type=int, default=508_200, help='batch size (default 508,200)')
     ap.add_argument('--calls', type=int, default=20_000, help='scalar calls (default 20,000)')
-    ap.add_argument('--repeat', type=int, default=3, help='batch repetitions (best is kept)')
+    ap.add_argument('--repeat', type=int, default=5, help='batch and sweep repetitions')
+    ap.add_argument('--json', action='store_true', help='print one JSON line of the targets')
     args = ap.parse_args()
-    model = HandleModel.from_geometry(load_geometry(), 'right')
+    geometry = load_geometry()
+    model = HandleModel.from_geometry(geometry, 'right')
     rng = np.random.default_rng(1)
-    lo, hi = model.geometry.limits_array()
-    q_all = rng.uniform(lo, hi, size=(max(args.n, args.calls), 6))
-    q = q_all[:args.n]
-    print(f'machine: {machine()}')
+    lo, hi = geometry.limits_array()
+    q = rng.uniform(lo, hi, size=(max(args.n, args.calls), 6))
+    qs = list(q[:args.calls])
+    say = (lambda *a: None) if args.json else print
+    say(f'machine: {machine()}; numba threads {numba.get_num_threads()}')
+    imports, first = first_call()
+    say(f'fresh process: imports + model {imports:.2f} s, first evaluate {first:.2f} s '
+        f'(compiles, or loads numba\'s cache)')
 
-    # Scalar path: one configuration at a time, as in the node's 1 kHz callback; with and
-    # without the EE-point Jacobian (the node computes it only when H/kinematics has a
-    # subscriber).
-    qs = q_all[:args.calls]
-    clock = time.perf_counter_ns
-    for ee, what in ((False, 'FK + RCM Jacobian + indices'),
-                     (True, 'FK + RCM and EE Jacobians + indices')):
-        for i in range(200):
-            evaluate(model, qs[i], ee_jacobian=ee)
-        t = np.empty(args.calls)
-        for i in range(args.calls):
-            t0 = clock()
-            evaluate(model, qs[i], ee_jacobian=ee)
-            t[i] = clock() - t0
-        t /= 1e3
-        print(f'scalar {what}: median {np.median(t):.1f} us, p99 {np.percentile(t, 99):.1f} us, '
-              f'max {t.max():.0f} us ({args.calls} calls)')
-    fk_only = min(timeit.repeat(lambda: forward_kinematics(model, qs[0]), number=2000,
-                                repeat=3)) / 2000 * 1e6
-    print(f'scalar FK alone (interpreted, forward_kinematics): {fk_only:.1f} us')
+    t = scalar_latency(model, qs, False)
+    scalar = (float(np.median(t)), float(np.percentile(t, 99)))
+    say(f'scalar FK + RCM Jacobian + indices, result object included: median {scalar[0]:.2f} '
+        f'us, p99 {scalar[1]:.2f} us ({args.calls} calls; target <= 5 / 15 us)')
+    t = scalar_latency(model, qs, True)
+    say(f'scalar with the EE Jacobian too: median {np.median(t):.2f} us, p99 '
+        f'{np.percentile(t, 99):.2f} us')
+    pin_case = None if args.json else pinocchio_case(geometry)
+    if pin_case is not None:
+        t, per = pin_case
+        say(f'Pinocchio FK + frame Jacobian (LOCAL_WORLD_ALIGNED) + SVD, one configuration: '
+            f'median {np.median(t):.2f} us, p99 {np.percentile(t, 99):.2f} us; '
+            f'{args.n:,} in a Python loop: {per * args.n:.2f} s (from 20,000)')
 
+    batch = q[:args.n]
+    evaluate(model, batch[:1000], keep_jacobians=False)
+    evaluate(model, batch[:1000])
+    runs = {}
     for keep in (False, True):
-        best = min(_timed(lambda: evaluate(model, q, keep_jacobians=keep))
-                   for _ in range(args.repeat))
-        tracemalloc.start()
-        evaluate(model, q, keep_jacobians=keep)
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
+        runs[keep] = best_of(args.repeat, lambda: evaluate(model, batch, keep_jacobians=keep))
         what = 'with' if keep else 'without'
-        print(f'batched {args.n:,} configurations {what} the (N,6,6) Jacobians: '
-              f'{best:.3f} s, {args.n / best:,.0f} configurations/s, '
-              f'peak {peak / 2**20:.0f} MiB')
+        say(f'batch {args.n:,} configurations {what} the (N, 6, 6) Jacobians: best '
+            f'{runs[keep][0]:.3f} s, worst {runs[keep][1]:.3f} s ({args.repeat} runs; target '
+            f'<= 0.25 s)')
 
-    # Stage split of the batch (chunks of 16384, as evaluate does): the generated program
-    # (FK, Jacobian entries, closed forms, the Gram arrowheads), then the 6x6 extreme
-    # eigenvalues by the arrowhead solver, against LAPACK on the same Jacobians.
-    chunk = 16384
-    t_trig = t_program = t_lapack = t_arrow = 0.0
-    uncertified = 0
-    program = batch_program(model, keep_jacobians=False)
-    for i in range(0, args.n, chunk):
-        qc = q[i:i + chunk]
-        t0 = time.perf_counter()
-        c, s = joint_trig(qc)
-        t1 = time.perf_counter()
-        out = program(c, s)
-        t2 = time.perf_counter()
-        arrow = program.group(out, 'arrowhead')
-        h1, h3, d0, d1, d2, d3, b11, b12, b13, b30, b31, b32, b33 = arrow
-        upper = program.group(out, 'translational')[0] + program.group(out, 'rotational')[0]
-        ok = dexterity.arrowhead_extreme_eigenvalues(h1, h3, (d0, d1, d2, d3),
-                                                     (None, b11, b12, b13),
-                                                     (b30, b31, b32, b33), upper=upper)[2]
-        t3 = time.perf_counter()
-        J = assemble(rcm_jacobian_entries(model, c, s), (6, 6))
-        t4 = time.perf_counter()
-        gram_singular_values(J)
-        t_lapack += time.perf_counter() - t4
-        t_trig += t1 - t0
-        t_program += t2 - t1
-        t_arrow += t3 - t2
-        uncertified += int(np.count_nonzero(~ok))
-    print(f'stages: joint cos/sin {t_trig:.3f} s, generated program ({program.n_operations} '
-          f'operations: poses, Jacobian entries, 3x3 blocks, arrowheads) {t_program:.3f} s, '
-          f'6x6 extremes by the arrowhead solver {t_arrow:.3f} s ({uncertified:,} rows '
-          f'= {100 * uncertified / args.n:.1f} % left to LAPACK), the same by LAPACK eigvalsh '
-          f'of J J^T {t_lapack:.3f} s')
-
-
-def _timed(fn):
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+    from sinaflex_master_analysis.workspace.sweep import make_grid, run_sweep
+    grid = make_grid(geometry)
+    run_sweep(model, grid)
+    sweep = best_of(args.repeat, lambda: run_sweep(model, grid))
+    say(f'default sweep compute (run_sweep, {grid.full_size:,} grid points): best '
+        f'{sweep[0]:.3f} s, worst {sweep[1]:.3f} s (target <= 0.1 s)')
+    if args.json:
+        print(json.dumps({'scalar_median_us': round(scalar[0], 3),
+                          'scalar_p99_us': round(scalar[1], 3),
+                          'batch_508200_s': round(runs[False][0], 4),
+                          'sweep_compute_s': round(sweep[0], 4)}))
 
 
 if __name__ == '__main__':

@@ -119,11 +119,8 @@ def test_the_table_catches_a_forbidden_import(tmp_path):
         list(_imports(str(rel)))
 
 
-# tracing.py generates the kinematics today; issue #12 removes it (then empty this set).
-KNOWN_GENERATED = {
-    'sinaflex_master_kinematics/core/tracing.py:248 exec()',
-    'sinaflex_master_kinematics/core/tracing.py:248 compile()',
-}
+# Issue #12 removed the generated kinematics (tracing.py): nothing may come back here.
+KNOWN_GENERATED = set()
 
 
 def test_no_runtime_generated_source():

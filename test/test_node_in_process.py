@@ -130,26 +130,14 @@ def test_dexterity_monitor_shows_the_rate_of_the_last_refresh_period():
 
 
 def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
+    import dataclasses
     import math
-    from sinaflex_master_kinematics.core import evaluation
     n, logger = node
-    real = evaluation.scalar_program
-
-    def poisoned(*args, **kwargs):
-        program = real(*args, **kwargs)
-
-        class Poisoned:
-            def __getattr__(self, name):
-                return getattr(program, name)
-
-            def program(self, *q):
-                out = list(program.program(*q))
-                out[40] = math.nan                  # inside the RCM Jacobian
-                return tuple(out)
-        return Poisoned()
-    monkeypatch.setattr(evaluation, 'scalar_program', poisoned)
-    published = []
+    # A NaN link length makes the compiled kernel's pose and Jacobian non-finite (its own
+    # check then fails the evaluation).
     ch = n.channels['left']
+    monkeypatch.setattr(ch, 'model', dataclasses.replace(ch.model, upper_arm_length_m=math.nan))
+    published = []
     n._refresh_listening = lambda ch: None
     ch.listening = {k: True for k in ch.listening}
     for pub in ch.publishers.values():

@@ -3,7 +3,7 @@
 <package format="3">
   <name>sinaflex_master_kinematics</name>
   <version>0.1.0</version>
-  <description>Kinematics of the Sinaflex master console handles: a pure numpy core (forward kinematics, Jacobians, dexterity indices), a live kinematics node for both handles, a console simulator and a CLI.</description>
+  <description>Kinematics of the Sinaflex master console handles: a numba-compiled core (forward kinematics, Jacobians, dexterity indices), a live kinematics node for both handles, a console simulator and a CLI.</description>
   <maintainer email="maintainers@sinaflex-console.org">Sinaflex master console developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -18,6 +18,7 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>sinaflex_master_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

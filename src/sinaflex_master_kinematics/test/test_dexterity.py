@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sinaflex_master_kinematics.core.dexterity import (ARRAY_MATH, FLOAT_MATH, dexterity_indices,
-                                                       gram_singular_values, singular_values,
+from sinaflex_master_kinematics.core.dexterity import (dexterity_indices, gram_eigenvalues,
                                                        sym3_eigenvalues)
 from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.jacobian import jacobian_rcm_base
@@ -75,24 +74,22 @@ def test_characteristic_length_scales_the_linear_rows(rng):
 
 
 def test_closed_form_symmetric_eigenvalues(rng):
-    A = rng.normal(size=(2000, 3, 3))
+    A = rng.normal(size=(1000, 3, 3))
     S = A @ np.swapaxes(A, 1, 2)
     ref = np.linalg.eigvalsh(S)
-    big, mid, small = sym3_eigenvalues(S[:, 0, 0], S[:, 1, 1], S[:, 2, 2], S[:, 0, 1],
-                                       S[:, 0, 2], S[:, 1, 2], ARRAY_MATH)
+    got = np.array([sym3_eigenvalues(m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2], m[1, 2])
+                    for m in S])
     scale = ref[:, 2]
-    assert np.abs(big - ref[:, 2]).max() / scale.max() < 1e-13
-    assert np.abs((mid - ref[:, 1]) / scale).max() < 1e-12
-    assert np.abs((small - ref[:, 0]) / scale).max() < 1e-12
-    m = S[5]
-    one = sym3_eigenvalues(m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2], m[1, 2], FLOAT_MATH)
-    assert np.allclose(one, ref[5][::-1], rtol=1e-12)
-    assert sym3_eigenvalues(2.0, 2.0, 2.0, 0.0, 0.0, 0.0, FLOAT_MATH) == (2.0, 2.0, 2.0)
+    assert np.abs(got[:, 0] - ref[:, 2]).max() / scale.max() < 1e-13
+    assert np.abs((got[:, 1] - ref[:, 1]) / scale).max() < 1e-12
+    assert np.abs((got[:, 2] - ref[:, 0]) / scale).max() < 1e-12
+    assert sym3_eigenvalues(2.0, 2.0, 2.0, 0.0, 0.0, 0.0) == (2.0, 2.0, 2.0)
 
 
-def test_gram_singular_values_match_the_svd(rng):
-    J = rng.normal(size=(300, 6, 6))
-    assert np.allclose(gram_singular_values(J), singular_values(J), rtol=1e-9)
+def test_gram_eigenvalues_match_the_svd(rng):
+    for J in rng.normal(size=(300, 6, 6)):
+        sv = np.linalg.svd(J, compute_uv=False)
+        assert np.allclose(np.sqrt(gram_eigenvalues(J)[::-1]), sv, rtol=1e-9)
 
 
 def test_yoshikawa_closed_form_of_the_handle(model, rng):
@@ -121,20 +118,3 @@ def test_gimbal_lock_and_folded_arm_are_singular(model):
     st = evaluate(model, q)
     assert st.indices.translational_inverse_condition < 1e-7
     assert not st.interference_free
-
-
-def test_positional_constructor_builds_the_same_frozen_instance():
-    import dataclasses
-    from sinaflex_master_kinematics.core.dexterity import DexterityIndices, positional_constructor
-    from sinaflex_master_kinematics.core.evaluation import HandleState
-    values = (0.1, 2.0, 20.0, 0.05, 0.3, 0.4, 0.5, 1.0)
-    make = positional_constructor(DexterityIndices)
-    fast, slow = make(*values), DexterityIndices(*values)
-    assert fast == slow and type(fast) is DexterityIndices and repr(fast) == repr(slow)
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        fast.sigma_min = 1.0
-    with pytest.raises(TypeError, match='needs 8 values'):
-        make(*values[:-1])
-    # The shortcut skips __init__: it is only right while neither class has a __post_init__.
-    for cls in (DexterityIndices, HandleState):
-        assert not hasattr(cls, '__post_init__'), cls

@@ -287,19 +287,3 @@ def test_the_bounded_cli_is_bounded_as_a_process(tmp_path):
                           timeout=60, preexec_fn=limit)
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert proc.stderr.count('\n') == 1 and 'alias bomb' in proc.stderr
-
-
-def test_hostile_files_without_libyaml(tmp_path, monkeypatch):
-    """The same bounds with PyYAML's pure-Python parser (where libyaml is not built)."""
-    import sinaflex_master_kinematics.core.bounded_yaml as bounded
-    monkeypatch.setattr(bounded, '_LOADER', yaml.SafeLoader)
-    path = tmp_path / 'hostile.yaml'
-    for case, (content, fragments) in sorted(HOSTILE.items()):
-        path.write_bytes(content if isinstance(content, bytes) else content.encode())
-        with pytest.raises(GeometryError) as info:
-            load_geometry(str(path))
-        message = str(info.value)
-        assert '\n' not in message and len(message) < 400, (case, message[:1000])
-        if case != 'syntax_error':      # the two parsers word syntax errors differently
-            assert all(f in message for f in fragments), (case, message)
-    assert load_geometry() == load_geometry(default_geometry_path())

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from sinaflex_master_kinematics.core.kinematics import (M_GIMBAL, forward_kinematics, joint_trig,
-                                                        rotation_0g_ee_entries,
-                                                        rotation_base_ee1_entries)
+                                                        rotation_0g_ee, rotation_base_ee1)
 
 from kin_helpers import random_q, rodrigues, rx, rz
 
@@ -27,7 +26,7 @@ def eq1_as_printed(t1, t3):
 
 def gimbal(q):
     c, s = joint_trig(np.asarray(q, float))
-    return np.array(rotation_0g_ee_entries(c, s)).reshape(3, 3)
+    return np.array(rotation_0g_ee(c, s)).reshape(3, 3)
 
 
 def test_eq2_as_printed_is_not_a_rotation():
@@ -73,7 +72,7 @@ def test_factor_list_under_eq2_has_yaw_and_pitch_swapped(rng):
 def test_eq1_matches_the_printed_matrix_and_its_factors(rng):
     for t1, t3 in rng.uniform(-3, 3, size=(100, 2)):
         c, s = joint_trig(np.array([t1, 0.0, t3, 0, 0, 0]))
-        R = np.array(rotation_base_ee1_entries(c, s)).reshape(3, 3)
+        R = np.array(rotation_base_ee1(c, s)).reshape(3, 3)
         assert np.allclose(R, eq1_as_printed(t1, t3), atol=1e-15)
         assert np.allclose(R, rz(t1) @ rx(-t3), atol=1e-15)
 

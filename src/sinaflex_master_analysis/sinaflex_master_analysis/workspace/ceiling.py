@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from sinaflex_master_kinematics.core import dexterity
+from sinaflex_master_kinematics.core.dexterity import dexterity_indices
 from sinaflex_master_kinematics.core.jacobian import jacobian_rcm_base
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 
@@ -61,13 +61,13 @@ def handle_jacobian(x, template: HandleModel) -> np.ndarray:
     mount = tuple(_rotation_vector(x[6:9]).ravel())
     model = HandleModel(template.name, template.geometry, False, math.exp(log_l1),
                         math.exp(log_lr), template.r_ee_m, template.shoulder_offset_m,
-                        mount, False)
+                        mount)
     return jacobian_rcm_base(model, np.array([0.0, t2, t3, yaw, pitch, 0.0]))
 
 
 def inverse_condition(J) -> float:
-    """sigma_min / sigma_max by SVD (the optimiser's objective)."""
-    return float(dexterity.inverse_condition(dexterity.singular_values(J)))
+    """Return sigma_min / sigma_max of J, the core's general route (the optimiser's objective)."""
+    return dexterity_indices(J).manipulability
 
 
 def maximise(family, n_params, starts, rng, maxfev=20000):

@@ -17,9 +17,8 @@ from typing import Callable, Dict, Optional, Tuple
 import numpy as np
 
 from sinaflex_master_kinematics.core.evaluation import evaluate
-from sinaflex_master_kinematics.core.kinematics import (HandleModel, assemble, ee_offset_entries,
-                                                        interference_free, joint_trig,
-                                                        pose_entries)
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, forward_kinematics,
+                                                        interference_free)
 
 SWEPT_JOINTS = ('theta1', 'theta2', 'theta3', 'yaw', 'pitch')
 DEFAULT_COUNTS = (11, 11, 11, 20, 21)
@@ -121,7 +120,7 @@ def valid_pairs(geometry, grid):
 def index_tables(model, grid, characteristic_length_m, points=('rcm', 'ee')):
     """Every reading per (theta2, theta3, yaw, pitch), computed at theta1 = roll = 0.
 
-    One pass of the chain for both Jacobian points; LAPACK once per point.
+    One evaluation per distinct configuration and Jacobian point.
     """
     t2, t3, y, p = np.meshgrid(grid.theta2, grid.theta3, grid.yaw, grid.pitch, indexing='ij')
     q = np.stack([np.zeros(t2.size), t2.ravel(), t3.ravel(), y.ravel(), p.ravel(),
@@ -134,26 +133,6 @@ def index_tables(model, grid, characteristic_length_m, points=('rcm', 'ee')):
             if pt == point:
                 tables[name] = getattr(st.indices, fld).reshape(t2.shape)
     return tables
-
-
-def _position_tables(model, grid):
-    """The RCM per (theta1, theta2, theta3) and the EE offset from it per (theta1, theta3,
-    yaw, pitch): positions are separable (eq 5; the orientation does not depend on theta2),
-    so the grid's 508,200 positions need ~50,000 evaluations of the chain."""
-    a1, a2, a3 = np.meshgrid(grid.theta1, grid.theta2, grid.theta3, indexing='ij')
-    zeros = np.zeros(a1.size)
-    q_arm = np.stack([a1.ravel(), a2.ravel(), a3.ravel(), zeros, zeros, zeros], axis=1)
-    c, s = joint_trig(q_arm)
-    _, rcm, _ = pose_entries(model, c, s)
-    rcm_table = assemble(rcm, (3,)).reshape(a1.shape + (3,))
-    b1, b3, by, bp = np.meshgrid(grid.theta1, grid.theta3, grid.yaw, grid.pitch,
-                                 indexing='ij')
-    zeros = np.zeros(b1.size)
-    q_or = np.stack([b1.ravel(), zeros, b3.ravel(), by.ravel(), bp.ravel(), zeros], axis=1)
-    c, s = joint_trig(q_or)
-    r, _, _ = pose_entries(model, c, s)
-    off_table = assemble(ee_offset_entries(model, r), (3,)).reshape(b1.shape + (3,))
-    return rcm_table, off_table
 
 
 def _grid_points(grid, pairs):
@@ -174,14 +153,11 @@ def _chunk_joints(grid, flat_chunk, shape):
 def _iter_chunks(model, grid, chunk):
     """Yield (n_valid, slice, grid subscripts, q (n, 6), p_rcm, p_ee) chunk by chunk."""
     flat, shape = _grid_points(grid, valid_pairs(model.geometry, grid))
-    rcm_table, off_table = _position_tables(model, grid)
     for start in range(0, max(flat.size, 1), chunk):
         sl = slice(start, min(start + chunk, flat.size))
         sub, qc = _chunk_joints(grid, flat[sl], shape)
-        p_rcm = rcm_table[sub[0], sub[1], sub[2]]
-        # Same arithmetic as pose_entries (p_rcm + offset), hence bit-identical positions.
-        p_ee = p_rcm + off_table[sub[0], sub[2], sub[3], sub[4]]
-        yield flat.size, sl, sub, qc, p_rcm, p_ee
+        fk = forward_kinematics(model, qc)
+        yield flat.size, sl, sub, qc, fk.p_base_rcm_m, fk.p_base_ee_m
 
 
 def grid_positions(model: HandleModel, grid: SweepGrid, chunk: int = 65536):
@@ -201,7 +177,7 @@ def run_sweep(model: HandleModel, grid: SweepGrid, *, characteristic_length_m: f
 
     ``points``: the Jacobian points whose readings are computed: 'rcm' (the paper's, and the
     translational / rotational / Yoshikawa readings) and optionally 'ee' (the EE-point
-    Jacobian's manipulability, one more LAPACK pass over the distinct configurations).
+    Jacobian's manipulability, one more pass over the distinct configurations).
     """
     t0 = time.perf_counter()
     tables = index_tables(model, grid, characteristic_length_m, points)

@@ -1,34 +1,35 @@
-"""One pass of forward kinematics, Jacobians and dexterity indices (pure numpy).
+"""One pass of forward kinematics, Jacobians and dexterity indices (never imports rclpy).
 
-This is the entry point the node, the CLI and the analysis tools call. It evaluates the trig of
-each joint once and shares it between the pose and the Jacobian. One configuration (shape (6,))
-runs on Python floats (fast enough for a 1 kHz callback); a batch (N, 6) runs vectorised, in
-cache-sized chunks, with no Python loop over configurations.
+This is the entry point the node, the CLI and the analysis tools call. :func:`state_into` is
+the whole computation for one configuration, plain Python over floats compiled by numba: the
+trig of each joint once, shared by the pose and the Jacobians, then every index and the limit
+checks. One configuration (shape (6,)) is one call of it; a batch (N, 6) is a ``prange`` loop
+over it, in chunks (a progress callback after each).
 """
 
 from dataclasses import dataclass
 import math
 from typing import Callable, Optional
 
+from numba import get_num_threads, prange
 import numpy as np
 
+from sinaflex_master_kinematics.core.compiled import batch, formula
 from sinaflex_master_kinematics.core.dexterity import (DexterityIndices,
-                                                       check_characteristic_length, indices_of_one,
-                                                       lapack_indices_of_batch,
-                                                       positional_constructor,
-                                                       rcm_indices_of_batch, scale_linear_rows)
-from sinaflex_master_kinematics.core.jacobian import rcm_jacobian_entries
-from sinaflex_master_kinematics.core.kinematics import (HandleModel, as_joint_array, assemble,
-                                                        interference_free,
-                                                        interference_free_values, joint_trig,
-                                                        one_configuration, within_limits,
-                                                        within_limits_values)
-from sinaflex_master_kinematics.core.straight_line import batch_program, scalar_program
+                                                       check_characteristic_length, index_values,
+                                                       scaled_into)
+from sinaflex_master_kinematics.core.jacobian import chain_into
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, as_joint_array,
+                                                        joints_interference_free,
+                                                        joints_within_limits)
 
 JACOBIAN_POINTS = ('rcm', 'ee')
 
+# Status of one configuration (the kernels return it; evaluate raises for the bad ones).
+OK, NON_FINITE_JOINTS, NON_FINITE_RESULT = 0, 1, 2
 
-@dataclass(frozen=True)
+
+@dataclass(slots=True)
 class HandleState:
     """Everything computed for one handle at one configuration or a batch (leading axis N)."""
 
@@ -45,124 +46,168 @@ class HandleState:
     interference_free: np.ndarray   # (...,) bool
 
 
-_make_state = positional_constructor(HandleState)
+@formula
+def state_into(k, q, index_ee, length, want_ee, R, p_rcm, p_ee, j_rcm, j_ee, j_idx):
+    """
+    Compute one configuration: write its pose and Jacobians, return its indices and flags.
+
+    ``k``: the model's constants; ``q``: 6 joint angles; ``index_ee``: the indices are of
+    the EE-point Jacobian (else the RCM's); ``length``: the characteristic length [m];
+    ``want_ee``: compute the EE-point Jacobian. Writes R (3, 3), p_rcm, p_ee (3), j_rcm,
+    j_ee (6, 6; j_ee only if wanted or index_ee); ``j_idx`` (6, 6) is scratch. Returns
+    (the 7 index values in dexterity.INDEX_FIELDS order, within limits, interference free).
+    """
+    r, a, b = chain_into(k, q, j_rcm, j_ee, want_ee or index_ee)
+    for m in range(9):
+        R[m // 3, m % 3] = r[m]
+    for m in range(3):
+        p_rcm[m], p_ee[m] = a[m], b[m]
+    jac = j_ee if index_ee else j_rcm
+    if length != 1.0:
+        scaled_into(jac, length, j_idx)
+        jac = j_idx
+    return (index_values(jac, not index_ee), joints_within_limits(k, q),
+            joints_interference_free(k, q))
 
 
-def _evaluate_one(model, values, index_point, characteristic_length_m, ee_jacobian):
-    """One configuration (6 floats) through the model's generated straight-line program (the
-    same formulas as the batch, traced once: straight_line.py)."""
-    program = scalar_program(model, index_point, characteristic_length_m, ee_jacobian)
-    out = program.program(*values)
+# Layout of the buffer of one configuration (see _evaluate_one).
+_R, _P_RCM, _P_EE, _J_RCM, _J_EE, _J_IDX, _VALUES, _END = 0, 9, 12, 15, 51, 87, 123, 132
+
+
+@formula
+def _evaluate_one(k, q, index_ee, length, want_ee, buf):
+    """One configuration into ``buf`` (layout above); returns OK or what was not finite."""
+    for v in q:
+        if not math.isfinite(v):
+            return NON_FINITE_JOINTS
+    R = buf[_R:_P_RCM].reshape((3, 3))
+    j_rcm = buf[_J_RCM:_J_EE].reshape((6, 6))
+    j_ee = buf[_J_EE:_J_IDX].reshape((6, 6))
+    j_idx = buf[_J_IDX:_VALUES].reshape((6, 6))
+    values, within, free = state_into(k, q, index_ee, length, want_ee, R, buf[_P_RCM:_P_EE],
+                                      buf[_P_EE:_J_RCM], j_rcm, j_ee, j_idx)
+    for f in range(7):
+        buf[_VALUES + f] = values[f]
+    buf[_VALUES + 7], buf[_VALUES + 8] = within, free
     # Finite joints give finite poses and Jacobians (trig and products); checked anyway,
-    # because the node publishes them without looking again. A sum of the floats is the
-    # cheapest check (a NaN or an inf anywhere makes it non-finite): 1 us where two numpy
-    # reductions cost 7 us with the cold caches of a live process. (Only the arrays: the
-    # closed forms after them include values the index point does not use.)
-    if not math.isfinite(sum(out[:program.n_arrays])):
+    # because the node publishes them without looking again. (The indices are not checked:
+    # the EE point's Yoshikawa value is not used and may be NaN.)
+    total = 0.0
+    stop = _J_IDX if want_ee or index_ee else _J_EE
+    for m in range(stop):
+        total += buf[m]
+    return OK if math.isfinite(total) else NON_FINITE_RESULT
+
+
+@batch
+def _evaluate_rows(k, q, index_ee, length, want_ee, keep, R, p_rcm, p_ee, j_rcm, j_ee, values,
+                   flags, n_blocks):
+    """Rows of q through state_into, in n_blocks blocks (one scratch each) in parallel."""
+    n = q.shape[0]
+    size = (n + n_blocks - 1) // n_blocks
+    for block in prange(n_blocks):
+        scratch = np.empty((3, 6, 6))
+        for i in range(block * size, min(n, (block + 1) * size)):
+            jr = j_rcm[i] if keep else scratch[0]
+            je = j_ee[i] if keep and want_ee else scratch[1]
+            v, within, free = state_into(k, q[i], index_ee, length, want_ee, R[i], p_rcm[i],
+                                         p_ee[i], jr, je, scratch[2])
+            for f in range(7):
+                values[f, i] = v[f]
+            flags[0, i], flags[1, i] = within, free
+
+
+def _evaluate_configuration(model, q, index_ee, length, ee_jacobian, index_point):
+    buf = np.empty(_END)
+    status = _evaluate_one(model.constants, q, index_ee, length, ee_jacobian, buf)
+    if status != OK:
+        if status == NON_FINITE_JOINTS:
+            as_joint_array(q)           # raises, naming the value
         raise ValueError('kinematics gave a non-finite pose or Jacobian')
-    # One array for every matrix and vector, sliced into views: one numpy call instead of
-    # five (the closed forms, at the end, stay floats).
-    flat = np.fromiter(out, float, program.n_arrays)
-    sl = program.slices
-    R, p_rcm, p_ee = flat[sl['R_base_ee']].reshape(3, 3), flat[sl['p_base_rcm_m']], \
-        flat[sl['p_base_ee_m']]
-    j_rcm = flat[sl['jacobian_rcm_base']].reshape(6, 6)
-    j_ee = flat[sl['jacobian_ee_base']].reshape(6, 6) if program.ee_jacobian else None
-    idx = indices_of_one(program.closed_forms(out),
-                         flat[program.index_jacobian].reshape(6, 6), characteristic_length_m)
-    return R, p_rcm, p_ee, j_rcm, j_ee, idx
-
-
-def _scatter(values, dest):
-    """Write entries (arrays (k,)) into the columns of dest (k, len(values))."""
-    if len(values) <= 4:
-        for i, v in enumerate(values):
-            dest[:, i] = v
-    else:
-        # Strided writes of many columns cost more than gathering rows and one transpose.
-        rows = np.empty((len(values), dest.shape[0]))
-        for i, v in enumerate(values):
-            rows[i] = v
-        dest[...] = rows.T
-
-
-def _evaluate_block(model, q, index_point, characteristic_length_m, ee_jacobian,
-                    keep_jacobians, dest):
-    """A chunk of configurations through the model's generated numpy program; writes the
-    poses (and Jacobians) into ``dest`` (R, p_rcm, p_ee, j_rcm, j_ee: the chunk's rows,
-    flattened to (k, 9), (k, 3), (k, 3), (k, 36), (k, 36); None where not kept), returns the
-    indices."""
-    program = batch_program(model, index_point, characteristic_length_m, ee_jacobian,
-                            keep_jacobians)
-    c, s = joint_trig(q)
-    out = program(c, s)
-    group = program.group
-    for name, d in zip(('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'jacobian_rcm_base',
-                        'jacobian_ee_base'), dest):
-        if d is not None:
-            _scatter(group(out, name), d)
-    closed = program.closed_forms(out)
-    if index_point == 'ee':
-        return lapack_indices_of_batch(closed, assemble(group(out, 'index_jacobian'), (6, 6)),
-                                       characteristic_length_m)
-
-    def jacobian_rows(rows):
-        # The few rows the arrowhead solver cannot certify, recomputed (no (N, 6, 6)).
-        jac = assemble(rcm_jacobian_entries(model, tuple(x[rows] for x in c),
-                                            tuple(x[rows] for x in s)), (6, 6))
-        return scale_linear_rows(jac, characteristic_length_m)
-    return rcm_indices_of_batch(closed, group(out, 'arrowhead'), jacobian_rows,
-                                characteristic_length_m)
+    v = buf[_VALUES:_END].tolist()
+    return HandleState(model.name, q, buf[_R:_P_RCM].reshape(3, 3), buf[_P_RCM:_P_EE],
+                       buf[_P_EE:_J_RCM], buf[_J_RCM:_J_EE].reshape(6, 6),
+                       buf[_J_EE:_J_IDX].reshape(6, 6) if ee_jacobian or index_ee else None,
+                       DexterityIndices(v[0], v[1], v[2], v[3], v[4], v[5], v[6], length),
+                       index_point, v[7] != 0.0, v[8] != 0.0)
 
 
 def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
              characteristic_length_m: float = 1.0, keep_jacobians: bool = True,
-             ee_jacobian: bool = True, chunk: int = 16384,
+             ee_jacobian: bool = True, chunk: Optional[int] = None,
              progress: Optional[Callable[[int], None]] = None) -> HandleState:
-    """Poses, Jacobians and indices of ``model`` at q, shape (6,) or (N, 6) [rad].
+    """
+    Compute poses, Jacobians and indices of ``model`` at q, shape (6,) or (N, 6) [rad].
 
     Raises ValueError for non-finite joints, and for one configuration also if a pose or a
     Jacobian is not finite (which finite joints cannot cause).
 
     ``keep_jacobians=False`` drops the (N, 6, 6) arrays (a 5 M-point sweep would need 2.9 GB
     for them); ``ee_jacobian=False`` skips the EE-point Jacobian (``jacobian_ee_base`` is
-    then None); ``progress(n)`` is called after each chunk of n configurations.
+    then None unless ``index_point='ee'``); ``progress(n)`` is called after each chunk of n
+    configurations (``chunk`` of them, 65,536 by default when there is a progress callback,
+    else all at once: each chunk is one parallel pass).
     """
     if index_point not in JACOBIAN_POINTS:
         raise ValueError(f'index_point must be one of {JACOBIAN_POINTS}, got {index_point!r}')
+    length = 1.0
     if characteristic_length_m != 1.0:
-        check_characteristic_length(characteristic_length_m)
-    geometry = model.geometry
-    one = one_configuration(q)
-    if one is not None:
-        # The 1 kHz path: one conversion to floats, then no numpy until the results.
-        q, values = one
-        R, p_rcm, p_ee, j_rcm, j_ee, idx = _evaluate_one(model, values, index_point,
-                                                         characteristic_length_m, ee_jacobian)
-        return _make_state(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
-                           within_limits_values(geometry, values),
-                           interference_free_values(geometry, values))
+        length = check_characteristic_length(characteristic_length_m)
+    index_ee = index_point == 'ee'
+    if q.__class__ is not np.ndarray or q.dtype != np.float64 or not q.flags.c_contiguous:
+        q = np.ascontiguousarray(q, dtype=float)
+    if q.shape == (6,):
+        # The 1 kHz path: one compiled call, then views of its one buffer.
+        return _evaluate_configuration(model, q, index_ee, length, ee_jacobian, index_point)
     q = as_joint_array(q)
+    if q.ndim != 2:
+        q = q.reshape(-1, 6)
     n = q.shape[0]
+    want_ee = bool(ee_jacobian and keep_jacobians)
     R = np.empty((n, 3, 3))
     p_rcm, p_ee = np.empty((n, 3)), np.empty((n, 3))
-    j_rcm = np.empty((n, 6, 6)) if keep_jacobians else None
-    j_ee = np.empty((n, 6, 6)) if keep_jacobians and ee_jacobian else None
-    fields = {k: np.empty(n) for k in DexterityIndices.__dataclass_fields__
-              if k != 'characteristic_length_m'}
-    within, free = np.empty(n, bool), np.empty(n, bool)
-    flat = [None if a is None else a.reshape(n, -1) for a in (R, p_rcm, p_ee, j_rcm, j_ee)]
-    for i in range(0, n, chunk):
-        sl = slice(i, min(i + chunk, n))
-        idx = _evaluate_block(model, q[sl], index_point, characteristic_length_m,
-                              ee_jacobian and keep_jacobians, keep_jacobians,
-                              [None if a is None else a[sl] for a in flat])
-        for k, arr in fields.items():
-            arr[sl] = getattr(idx, k)
-        # The limits per chunk too, while its joints are in the cache.
-        within[sl], free[sl] = within_limits(geometry, q[sl]), interference_free(geometry, q[sl])
+    j_rcm = np.empty((n, 6, 6)) if keep_jacobians else np.empty((0, 6, 6))
+    j_ee = np.empty((n, 6, 6)) if want_ee else np.empty((0, 6, 6))
+    values, flags = np.empty((7, n)), np.empty((2, n), dtype=np.bool_)
+    step = max(1, int(chunk or (65536 if progress is not None else n)))
+    for start in range(0, n, step):
+        sl = slice(start, min(start + step, n))
+        _evaluate_rows(sl.stop - sl.start, model.constants, q[sl], index_ee, length, want_ee,
+                       keep_jacobians, R[sl], p_rcm[sl], p_ee[sl],
+                       j_rcm[sl] if keep_jacobians else j_rcm, j_ee[sl] if want_ee else j_ee,
+                       values[:, sl], flags[:, sl], min(sl.stop - sl.start, 4 * get_num_threads()))
         if progress is not None:
             progress(sl.stop - sl.start)
-    idx = DexterityIndices(**fields, characteristic_length_m=float(characteristic_length_m))
-    return HandleState(model.name, q, R, p_rcm, p_ee, j_rcm, j_ee, idx, index_point,
-                       within, free)
+    return HandleState(model.name, q, R, p_rcm, p_ee, j_rcm if keep_jacobians else None,
+                       j_ee if want_ee else None, DexterityIndices(*values, length),
+                       index_point, flags[0], flags[1])
+
+
+def compile_core(geometry=None) -> None:
+    """
+    Compile (or load from numba's cache) every compiled path of the core once.
+
+    scripts/setup calls it after installing, so that the first start of a node or a tool
+    loads machine code instead of compiling it.
+    """
+    from sinaflex_master_kinematics.core.dexterity import dexterity_indices
+    from sinaflex_master_kinematics.core.geometry import load_geometry
+    from sinaflex_master_kinematics.core.jacobian import (jacobian_ee_base, jacobian_rcm_base,
+                                                          shift_reference_point)
+    from sinaflex_master_kinematics.core.kinematics import (forward_kinematics,
+                                                            interference_free, link_points,
+                                                            quaternion_from_rotation)
+    geometry = load_geometry() if geometry is None else geometry
+    model = HandleModel.from_geometry(geometry, geometry.handles[0])
+    q = np.full((2, 6), 0.3)
+    for one_or_batch in (q[0], q):
+        evaluate(model, one_or_batch)
+        evaluate(model, one_or_batch, keep_jacobians=False, index_point='ee')
+        st = forward_kinematics(model, one_or_batch)
+        quaternion_from_rotation(st.R_base_ee)
+        link_points(model, one_or_batch)
+        interference_free(geometry, one_or_batch)
+        j = jacobian_rcm_base(model, one_or_batch)
+        jacobian_ee_base(model, one_or_batch)
+        shift_reference_point(j, np.zeros(3))
+        dexterity_indices(j)

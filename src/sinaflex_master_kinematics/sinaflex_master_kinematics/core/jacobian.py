@@ -1,4 +1,4 @@
-"""Jacobians of one handle (pure numpy; never imports rclpy).
+"""Jacobians of one handle (numba-compiled Python; never imports rclpy).
 
 Layout everywhere (paper eq 8): 6x6, rows [vx vy vz wx wy wz] (linear velocity of the reference
 point [m/s], then angular velocity [rad/s]), columns [theta1 theta2 theta3 yaw pitch roll].
@@ -9,100 +9,131 @@ point [m/s], then angular velocity [rad/s]), columns [theta1 theta2 theta3 yaw p
 - ``jacobian_in_ee_frame``: either of them with rows expressed in the ee frame ("body").
 - ``jacobian_lmatrix``: the paper's method (eqs 9-11, Chembrammel & Kesavadas 2019), an
   independent computation from derivatives of the homogeneous transform; slow, for checks.
+
+The first two are written once on the floats of one configuration (``rcm_jacobian_into``,
+``shift_reference_into``) and compiled by numba; batches loop over them.
 """
 
+from numba import prange
 import numpy as np
 
-from sinaflex_master_kinematics.core.kinematics import (HandleModel, M_GIMBAL, as_joint_array,
-                                                        assemble, joint_trig,
-                                                        rotation_0g_ee_entries,
-                                                        rotation_base_0g_entries, arm_reach_height,
-                                                        pose_entries)
+from sinaflex_master_kinematics.core.compiled import batch, formula
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, M_GIMBAL, MIRRORED,
+                                                        RCM_DISTANCE, UPPER_ARM, joint_rows,
+                                                        as_joint_array,
+                                                        arm_reach_height, joint_trig,
+                                                        mirror_axial_vector, mirror_vector,
+                                                        pose, rotation_0g_ee, rotation_base_0g)
 
 
-def rcm_jacobian_entries(model: HandleModel, c, s, b=None, g=None):
-    """36 row-major entries of ``jacobian_rcm_base`` (mirroring applied).
+@formula
+def rcm_jacobian_into(k, c, s, b, g, jac):
+    """
+    Write the RCM Jacobian of one configuration (paper eq 8, mirroring applied) into jac.
 
-    ``b`` = R_base_0g and ``g`` = R_0g_ee entries, when the caller already has them.
+    ``k``: the model's constants; ``c``, ``s``: the joints' cosines and sines; ``b`` =
+    R_base_0g, ``g`` = R_0g_ee (9 entries each); ``jac``: a (6, 6) array.
     """
     c1, s1, c2, s2, c3, s3 = c[0], s[0], c[1], s[1], c[2], s[2]
-    l1, lr = model.upper_arm_length_m, model.rcm_distance_m
-    reach, _ = arm_reach_height(model, c, s)
+    l1, lr = k[UPPER_ARM], k[RCM_DISTANCE]
+    reach, _ = arm_reach_height(k, c, s)
     # Columns of J_v: d p_rcm / d theta_i (the gimbal columns are zero).
-    d1 = (-c1 * reach, -s1 * reach, 0.0 * c1)
+    d1 = (-c1 * reach, -s1 * reach, 0.0)
     d2 = (-s1 * l1 * c2, c1 * l1 * c2, -l1 * s2)
     d3 = (s1 * lr * s3, -c1 * lr * s3, -lr * c3)
     # Unit joint axes: theta1 = +z; theta2 moves only the position (parallelogram); theta3 is
     # a rotation about x1 by -theta3 (eq 1), i.e. about -x1; gimbal axes from eq (2).
-    zero = 0.0 * c1
-    a1 = (zero, zero, zero + 1.0)
-    a2 = (zero, zero, zero)
-    a3 = (-c1, -s1, zero)
-    b = rotation_base_0g_entries(model, c, s) if b is None else b
-    g = rotation_0g_ee_entries(c, s) if g is None else g
+    a1 = (0.0, 0.0, 1.0)
+    a2 = (0.0, 0.0, 0.0)
+    a3 = (-c1, -s1, 0.0)
     cy, sy = c[3], s[3]
     a_yaw = (b[2], b[5], b[8])
     a_pitch = (cy * b[0] + sy * b[1], cy * b[3] + sy * b[4], cy * b[6] + sy * b[7])
     a_roll = (b[0] * g[2] + b[1] * g[5] + b[2] * g[8], b[3] * g[2] + b[4] * g[5] + b[5] * g[8],
               b[6] * g[2] + b[7] * g[5] + b[8] * g[8])
-    ang = (a1, a2, a3, a_yaw, a_pitch, a_roll)
-    if model.mirrored:
-        # p -> S p, omega -> -S omega for S = diag(-1, 1, 1) (a reflection flips axial vectors).
-        d1, d2, d3 = [(-v[0], v[1], v[2]) for v in (d1, d2, d3)]
-        ang = [(v[0], -v[1], -v[2]) for v in ang]
-    # Written out: a loop of extends cost ~1 us a call on floats.
-    return (d1[0], d2[0], d3[0], zero, zero, zero,
-            d1[1], d2[1], d3[1], zero, zero, zero,
-            d1[2], d2[2], d3[2], zero, zero, zero,
-            *[a[0] for a in ang], *[a[1] for a in ang], *[a[2] for a in ang])
+    if k[MIRRORED] != 0.0:
+        d1, d2, d3 = mirror_vector(d1), mirror_vector(d2), mirror_vector(d3)
+        a1, a2, a3 = mirror_axial_vector(a1), mirror_axial_vector(a2), mirror_axial_vector(a3)
+        a_yaw, a_pitch = mirror_axial_vector(a_yaw), mirror_axial_vector(a_pitch)
+        a_roll = mirror_axial_vector(a_roll)
+    for i in range(3):
+        jac[i, 0], jac[i, 1], jac[i, 2] = d1[i], d2[i], d3[i]
+        jac[i, 3] = jac[i, 4] = jac[i, 5] = 0.0
+        jac[3 + i, 0], jac[3 + i, 1], jac[3 + i, 2] = a1[i], a2[i], a3[i]
+        jac[3 + i, 3], jac[3 + i, 4], jac[3 + i, 5] = a_yaw[i], a_pitch[i], a_roll[i]
+
+
+@formula
+def shift_reference_into(jac, r, out):
+    """Write the Jacobian of point ``p + r`` from that of ``p`` (6x6): ``v' = v + w x r``."""
+    rx, ry, rz = r[0], r[1], r[2]
+    for j in range(6):
+        wx, wy, wz = jac[3, j], jac[4, j], jac[5, j]
+        out[0, j] = jac[0, j] + wy * rz - wz * ry
+        out[1, j] = jac[1, j] + wz * rx - wx * rz
+        out[2, j] = jac[2, j] + wx * ry - wy * rx
+        out[3, j], out[4, j], out[5, j] = wx, wy, wz
+
+
+@formula
+def chain_into(k, q, j_rcm, j_ee, want_ee):
+    """
+    Compute one configuration's pose and write its Jacobians (the rotations once).
+
+    Returns (R_base_ee, p_rcm, p_ee) as tuples; writes the RCM Jacobian into ``j_rcm`` and,
+    if ``want_ee``, the EE-point Jacobian into ``j_ee`` (both (6, 6)).
+    """
+    c, s = joint_trig(q)
+    b, g = rotation_base_0g(k, c, s), rotation_0g_ee(c, s)
+    r, p_rcm, p_ee = pose(k, c, s, b, g)
+    rcm_jacobian_into(k, c, s, b, g, j_rcm)
+    if want_ee:
+        shift_reference_into(j_rcm, (p_ee[0] - p_rcm[0], p_ee[1] - p_rcm[1],
+                                     p_ee[2] - p_rcm[2]), j_ee)
+    return r, p_rcm, p_ee
+
+
+@batch
+def _jacobians_of(k, q, j_rcm, j_ee, want_ee):
+    for i in prange(q.shape[0]):
+        chain_into(k, q[i], j_rcm[i], j_ee[i], want_ee)
+
+
+@formula
+def _shifted(jac, r, out):
+    for i in range(jac.shape[0]):
+        shift_reference_into(jac[i], r[i], out[i])
+
+
+def _jacobians(model, q, want_ee):
+    """The RCM and (if wanted, else scratch) EE-point Jacobians at q, shape (..., 6, 6)."""
+    rows, lead = joint_rows(q)
+    n = rows.shape[0]
+    j_rcm, j_ee = np.empty((n, 6, 6)), np.empty((n, 6, 6))
+    _jacobians_of(n, model.constants, rows, j_rcm, j_ee, want_ee)
+    return j_rcm.reshape(lead + (6, 6)), j_ee.reshape(lead + (6, 6))
 
 
 def jacobian_rcm_base(model: HandleModel, q) -> np.ndarray:
     """Geometric Jacobian at the RCM, base-frame axes (paper eq 8), shape (..., 6, 6)."""
-    q = as_joint_array(q)
-    c, s = joint_trig(q)
-    return assemble(rcm_jacobian_entries(model, c, s), (6, 6))
-
-
-def chain_entries(model: HandleModel, c, s):
-    """Pose and RCM Jacobian entries in one pass (the rotations are computed once)."""
-    b = rotation_base_0g_entries(model, c, s)
-    g = rotation_0g_ee_entries(c, s)
-    r, p_rcm, p_ee = pose_entries(model, c, s, b, g)
-    return r, p_rcm, p_ee, rcm_jacobian_entries(model, c, s, b, g)
-
-
-def shift_entries(jac, r):
-    """Entries of the Jacobian of point ``p + r`` from those of ``p``: ``v' = v + w x r``."""
-    rx, ry, rz = r
-    wx, wy, wz = jac[18:24], jac[24:30], jac[30:36]
-    # List comprehensions: about twice as fast as tuple(generator) on floats.
-    return (*[v + b * rz - c * ry for v, b, c in zip(jac[0:6], wy, wz)],
-            *[v + c * rx - a * rz for v, c, a in zip(jac[6:12], wz, wx)],
-            *[v + a * ry - b * rx for v, a, b in zip(jac[12:18], wx, wy)],
-            *jac[18:36])
-
-
-def entries_of(matrix):
-    """Row-major entries of (..., r, c) as a tuple of floats (one matrix) or of views."""
-    a = np.asarray(matrix, dtype=float)
-    if a.ndim == 2:
-        return tuple(a.ravel().tolist())
-    return tuple(a[..., i, j] for i in range(a.shape[-2]) for j in range(a.shape[-1]))
-
-
-def shift_reference_point(jacobian, r_m) -> np.ndarray:
-    """Jacobian of the point ``p + r`` from that of ``p`` (base axes), (..., 6, 6)."""
-    r = np.asarray(r_m, dtype=float)
-    return assemble(shift_entries(entries_of(jacobian), entries_of(r[..., None])), (6, 6))
+    return _jacobians(model, q, False)[0]
 
 
 def jacobian_ee_base(model: HandleModel, q) -> np.ndarray:
     """Geometric Jacobian at the EE point (where the hand is), base-frame axes."""
-    q = as_joint_array(q)
-    c, s = joint_trig(q)
-    _, p_rcm, p_ee, jac = chain_entries(model, c, s)
-    return assemble(shift_entries(jac, tuple(a - b for a, b in zip(p_ee, p_rcm))), (6, 6))
+    return _jacobians(model, q, True)[1]
+
+
+def shift_reference_point(jacobian, r_m) -> np.ndarray:
+    """Jacobian of the point ``p + r`` from that of ``p`` (base axes), (..., 6, 6)."""
+    jac = np.asarray(jacobian, dtype=float)
+    lead = jac.shape[:-2]
+    rows = np.ascontiguousarray(jac.reshape(-1, 6, 6))
+    r = np.ascontiguousarray(np.broadcast_to(np.asarray(r_m, dtype=float), lead + (3,))
+                             .reshape(-1, 3))
+    out = np.empty_like(rows)
+    _shifted(rows, r, out)
+    return out.reshape(lead + (6, 6))
 
 
 def jacobian_in_ee_frame(jacobian, R_base_ee) -> np.ndarray:
