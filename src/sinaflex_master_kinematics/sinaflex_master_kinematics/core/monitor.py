@@ -128,8 +128,9 @@ class SampleValidator:
         table = geometry.motor_transmissions if stream == 'motor' else \
             geometry.encoder_transmissions
         # joint = sign * (raw - offset) / ratio; velocity scales alike; effort by power.
-        self._transmissions = tuple((table[j].sign / table[j].ratio, table[j].zero_offset_rad,
-                                     table[j].sign * table[j].ratio) for j in self.joints)
+        self._scales = tuple(table[j].sign / table[j].ratio for j in self.joints)
+        self._offsets = tuple(table[j].zero_offset_rad for j in self.joints)
+        self._effort_scales = tuple(table[j].sign * table[j].ratio for j in self.joints)
         self.note_unknown = note_unknown
         self.max_joints = max_joints
         self.cache_bytes = cache_bytes
@@ -182,27 +183,23 @@ class SampleValidator:
         plan = self.plan(names if type(names) is tuple else tuple(names))
         if type(plan) is Rejection:
             return plan
-        joints = []
-        for (scale, offset, _), w, i in zip(self._transmissions, plan.wire, plan.where):
-            value = scale * (float(positions[i]) - offset)
-            if not math.isfinite(value):
-                return Rejection(NON_FINITE, f'{w} = {float(positions[i])!r} (joint value '
-                                             f'{value!r})')
-            joints.append(value)
-        rates = ()
-        if len(velocities) == n:
-            rates = tuple(scale * float(velocities[i])
-                          for (scale, _, _), i in zip(self._transmissions, plan.where))
+        where, scales = plan.where, self._scales
+        joints = tuple([k * (positions[i] - o) for k, o, i in zip(scales, self._offsets, where)])
+        if not all(map(math.isfinite, joints)):
+            k = [math.isfinite(v) for v in joints].index(False)
+            return Rejection(NON_FINITE, f'{plan.wire[k]} = {positions[where[k]]!r} (joint '
+                                         f'value {joints[k]!r})')
+        rates = torques = ()
+        if velocities and len(velocities) == n:
+            rates = tuple([k * velocities[i] for k, i in zip(scales, where)])
             if not all(map(math.isfinite, rates)):
                 rates = ()
-        torques = ()
-        if len(efforts) == n:
-            torques = tuple(k * float(efforts[i])
-                            for (_, _, k), i in zip(self._transmissions, plan.where))
+        if efforts and len(efforts) == n:
+            torques = tuple([k * efforts[i] for k, i in zip(self._effort_scales, where)])
             if not all(map(math.isfinite, torques)):
                 torques = ()
-        return new_stream_sample((self.stream, stamp_ns(sec, nanosec), tuple(joints),
-                                  plan.notes, rates, torques))
+        return new_stream_sample((self.stream, sec * NS_PER_S + nanosec, joints, plan.notes,
+                                  rates, torques))
 
 
 def within_limits(geometry: ConsoleGeometry, arm_within_limits, gripper_rad):

@@ -57,8 +57,9 @@ _LEVELS = {monitor.OK: DiagnosticStatus.OK, monitor.WARN: DiagnosticStatus.WARN,
 class HandleChannel:
     """Runtime state of one handle (see the module doc)."""
 
-    def __init__(self, name, model, p, joint_names):
-        self.name, self.model = name, model
+    def __init__(self, name, model, p, joint_names, log):
+        self.name, self.model, self.log = name, model, log     # log(key, level, text())
+        self.geometry = model.geometry
         self.pairer = HandlePairer(p['pairing_policy'], int(round(p['max_skew_s'] * 1e9)),
                                    int(round(p['stamp_reset_s'] * 1e9)),
                                    int(round(p['pairing_timeout_s'] * 1e9)))
@@ -74,11 +75,11 @@ class HandleChannel:
         self.rejected, self.noted, self.received = (self.health.rejected, self.health.noted,
                                                     self.health.received)
         self.last_skew_ns = self.last_state = self.last_stamp_ns = None
-        self.last_input_monotonic = {'motor': None, 'encoder': None}
+        self.last_input_ns = {'motor': None, 'encoder': None}       # monotonic clock
         self.stale = self.last_out_of_limits = False
         self.latency_ns = deque(maxlen=20000)     # input stamp -> publish [ns], this window
         # Before the first sample the channel's creation counts as the last input.
-        self.started = self.window_started = time.monotonic()
+        self.started_ns, self.window_started = time.monotonic_ns(), time.monotonic()
         frame = p['base_frame']
         self.pose = encoders.PoseStampedEncoder(frame)
         self.twist = encoders.TwistStampedEncoder(frame)
@@ -88,6 +89,51 @@ class HandleChannel:
                                                  frame)
         self.gripper = encoders.JointStateEncoder([f'{name}_gripper'], frame)
         self.publishers, self.listening = {}, {k: False for k in OUTPUTS}
+        lo, hi = model.geometry.limits_array()      # warm up before the first sample
+        for ee in (False, True):
+            evaluate(model, 0.5 * (np.array(lo) + np.array(hi)), ee_jacobian=ee,
+                     characteristic_length_m=p['characteristic_length_m'])
+
+    def reject(self, source, rejection):
+        """Count a rejection and log it (throttled per handle and reason)."""
+        self.rejected[rejection.reason] += 1
+        self.log((self.name, rejection.reason), 'warn', lambda: (
+            f'{self.name} {source}: rejected ({rejection.reason}, '
+            f'{self.rejected[rejection.reason]} so far): {rejection.detail}'))
+
+    def offer(self, stream, sample, now_ns):
+        """Count a valid sample's notes and give it to the pairer; return its result."""
+        for note in sample.notes:
+            self.noted[note] += 1
+        resets = self.pairer.resets
+        result = self.pairer.offer(sample, now_ns)
+        if self.pairer.resets != resets:
+            self.noted[monitor.STAMP_RESET] += 1
+            self.log((self.name, monitor.STAMP_RESET), 'warn', lambda: (
+                f'{self.name} {stream}: stamp jumped back by more than '
+                f'{self.pairer.reset_after_ns / 1e9} s: pairing restarted'))
+        return result
+
+    def judge(self, paired, state) -> bool:
+        """Apply the limits (gripper included) and the hysteresis; return within_limits."""
+        within = bool(monitor.within_limits(self.geometry, state.within_limits,
+                                            paired.gripper_rad))
+        if not within:
+            self.noted[monitor.OUT_OF_LIMITS] += 1
+            self.log((self.name, monitor.OUT_OF_LIMITS), 'warn', lambda: (
+                f'{self.name}: joints outside their limits (q = '
+                f'{[round(x, 4) for x in paired.q]}, gripper {paired.gripper_rad:.4f}); '
+                f'published with within_limits = false'))
+        self.last_out_of_limits = not within
+        hy = self.hysteresis
+        value = hy.value(state.indices)
+        change = hy.update(value)
+        # The hysteresis keeps a real handle from flapping; fuzzed input need not: throttled.
+        if change:
+            self.log((self.name, change), 'warn', lambda: (
+                f'{self.name}: {change} the near-singular region ({hy.index} {value:.3f}; '
+                f'enter < {hy.enter}, leave > {hy.leave})'))
+        return within
 
     def apply_parameters(self, p):
         """Take the new values of the parameters that may change while running."""
@@ -146,9 +192,9 @@ class HandleChannel:
 
     def silence_s(self, stream=None) -> float:
         """Return the seconds since the last input of a stream (of the quieter when None)."""
-        now = time.monotonic()
-        streams = [stream] if stream else list(self.last_input_monotonic)
-        return max(now - (self.last_input_monotonic[s] or self.started) for s in streams)
+        now = time.monotonic_ns()
+        streams = [stream] if stream else list(self.last_input_ns)
+        return max(now - (self.last_input_ns[s] or self.started_ns) for s in streams) / 1e9
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """Close the diagnostics window; return the handle's status judged over it."""

@@ -12,10 +12,9 @@ import math
 import sys
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from sinaflex_master_msgs.srv import ComputeKinematics
@@ -58,17 +57,14 @@ class KinematicsNode(Node):
         except (node_parameters.ParameterError, GeometryError) as exc:
             # One line, bounded, whatever the error text holds.
             raise SystemExit(f'kinematics_node: {" ".join(str(exc).split())[:400]}') from None
-        # Every repeated warning goes through this first (throttle.py: an rclpy logger call
+        # Every repeated message goes through this first (throttle.py: an rclpy logger call
         # costs ~200 us even when rclpy's own throttle then drops it).
         self._throttle = Throttle(p['log_throttle_s'])
-        out_qos = QoSProfile(depth=p['output_depth'], reliability=ReliabilityPolicy.RELIABLE,
-                             history=HistoryPolicy.KEEP_LAST,
-                             durability=DurabilityPolicy.VOLATILE)
-        in_qos = node_parameters.input_qos(p)
+        out_qos, in_qos = node_parameters.output_qos(p), node_parameters.input_qos(p)
         self.channels = {}
         for h in p['handles']:
             ch = HandleChannel(h, HandleModel.from_geometry(self.geometry, h), p,
-                               p['joint_names'][h])
+                               p['joint_names'][h], self._log)
             ns = p['topic_prefix_format'].format(handle=h)
             ch.publishers = {k: self.create_publisher(kind, f'{ns}/{topic}', out_qos)
                              for k, (topic, kind) in OUTPUTS.items()}
@@ -81,10 +77,6 @@ class KinematicsNode(Node):
                     raw=True)
             ch.refresh_listening()
             self.channels[h] = ch
-            lo, hi = self.geometry.limits_array()      # warm up before the first sample
-            for ee in (False, True):
-                evaluate(ch.model, 0.5 * (np.array(lo) + np.array(hi)), ee_jacobian=ee,
-                         characteristic_length_m=p['characteristic_length_m'])
         if p['input_topics'] == 'joint_states':
             self._all_joints = JointStateReader(max_names=monitor.MAX_JOINTS)
             self.create_subscription(JointState, 'joint_states', self._on_all_joints,
@@ -111,9 +103,9 @@ class KinematicsNode(Node):
         for rate, callback in ((p['markers_rate_hz'], self._publish_markers),
                                (p['joint_states_rate_hz'], self._publish_urdf_joints),
                                (p['timer_rate_hz'] if p['pairing_policy'] == 'timer' else 0,
-                                self._on_timer),
+                                lambda: self._on_tick('timer')),
                                (1.0 / p['pairing_timeout_s'] if p['pairing_policy'] == 'cycle'
-                                else 0, self._on_expire)):
+                                else 0, lambda: self._on_tick('timeout'))):
             if rate > 0:
                 self.create_timer(1.0 / rate, callback)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -130,21 +122,18 @@ class KinematicsNode(Node):
             ch.apply_parameters(self.p)
         return result
 
-    # --- inputs ---------------------------------------------------------------------------
-    def _reject(self, ch, source, rejection: Rejection):
-        ch.rejected[rejection.reason] += 1
-        # Throttled per handle and reason: a flood of one reason does not hide another.
-        if self._throttle.ready((ch.name, rejection.reason)):
-            self.get_logger().warn(f'{ch.name} {source}: rejected ({rejection.reason}, '
-                                   f'{ch.rejected[rejection.reason]} so far): '
-                                   f'{rejection.detail}')
+    def _log(self, key, level, text):
+        """Log text() (a callable: built only when printed) at most once per log_throttle_s."""
+        if self._throttle.ready(key):
+            getattr(self.get_logger(), level)(text())
 
+    # --- inputs ---------------------------------------------------------------------------
     def _on_joint_state(self, ch, stream, payload):
         try:
             values = ch.readers[stream].read(payload)
         except ValueError as exc:
             self._received(ch, stream)
-            self._reject(ch, stream, _read_error(exc))
+            ch.reject(stream, _read_error(exc))
             return
         self._take(ch, stream, values)
 
@@ -154,50 +143,39 @@ class KinematicsNode(Node):
         except ValueError as exc:
             for ch in self.channels.values():
                 self._received(ch, 'motor')
-                self._reject(ch, 'joint_states', _read_error(exc))
+                ch.reject('joint_states', _read_error(exc))
             return
         for ch in self.channels.values():     # each handle takes its own joints
             for stream in ('motor', 'encoder'):
                 self._take(ch, stream, values)
 
-    def _received(self, ch, stream):
+    def _received(self, ch, stream) -> int:
         if not ch.received:
             ch.refresh_listening()          # the first input: subscribers may be there now
         ch.received[stream] += 1
-        ch.last_input_monotonic[stream] = time.monotonic()
+        ch.last_input_ns[stream] = now = time.monotonic_ns()
+        return now
 
     def _take(self, ch, stream, values):
-        self._received(ch, stream)
+        now = self._received(ch, stream)
         sample = ch.validators[stream].check(*values)
         if type(sample) is Rejection:
-            self._reject(ch, stream, sample)
-            return
-        for note in sample.notes:
-            ch.noted[note] += 1
-        resets = ch.pairer.resets
-        result = ch.pairer.offer(sample, time.monotonic_ns())
-        if ch.pairer.resets != resets:
-            ch.noted[monitor.STAMP_RESET] += 1
-            if self._throttle.ready((ch.name, monitor.STAMP_RESET)):
-                self.get_logger().warn(f'{ch.name} {stream}: stamp jumped back by more than '
-                                       f'{self.p["stamp_reset_s"]} s: pairing restarted')
-        self._handle_pair_result(ch, stream, result)
+            ch.reject(stream, sample)
+        else:
+            self._handle_pair_result(ch, stream, ch.offer(stream, sample, now))
 
-    def _on_expire(self):
+    def _on_tick(self, source):
         now = time.monotonic_ns()
         for ch in self.channels.values():
-            self._handle_pair_result(ch, 'timeout', ch.pairer.expire(now))
-
-    def _on_timer(self):
-        for ch in self.channels.values():
-            self._handle_pair_result(ch, 'timer', ch.pairer.pair())
+            result = ch.pairer.pair() if source == 'timer' else ch.pairer.expire(now)
+            self._handle_pair_result(ch, source, result)
 
     def _handle_pair_result(self, ch, source, result):
         if type(result) is PairedSample:
             ch.last_skew_ns = result.skew_ns
             self._compute_and_publish(ch, result)
         elif result is not None:
-            self._reject(ch, source, result)
+            ch.reject(source, result)
 
     # --- outputs --------------------------------------------------------------------------
     def _compute_and_publish(self, ch, paired: PairedSample):
@@ -211,25 +189,9 @@ class KinematicsNode(Node):
                                  + idx.translational_inverse_condition):
                 raise ValueError('a dexterity index is not finite')
         except ValueError as exc:
-            self._reject(ch, 'output', Rejection(monitor.NON_FINITE_OUTPUT,
-                                                 f'{exc}; not published'))
+            ch.reject('output', Rejection(monitor.NON_FINITE_OUTPUT, f'{exc}; not published'))
             return
-        within = bool(monitor.within_limits(self.geometry, state.within_limits,
-                                            paired.gripper_rad))
-        if not within:
-            ch.noted[monitor.OUT_OF_LIMITS] += 1
-            if self._throttle.ready((ch.name, monitor.OUT_OF_LIMITS)):
-                self.get_logger().warn(f'{ch.name}: joints outside their limits (q = '
-                                       f'{[round(x, 4) for x in paired.q]}, gripper '
-                                       f'{paired.gripper_rad:.4f}); published with '
-                                       f'within_limits = false')
-        ch.last_out_of_limits = not within
-        hy = ch.hysteresis
-        change = hy.update(hy.value(idx))
-        if change and self._throttle.ready((ch.name, change)):
-            self.get_logger().warn(f'{ch.name}: {change} the near-singular region ({hy.index} '
-                                   f'{hy.value(idx):.3f}; enter < {hy.enter}, leave > '
-                                   f'{hy.leave})')
+        within = ch.judge(paired, state)
         ch.publish(paired, state, within, self.p['base_frame'])
         ch.health.published += 1
         ch.last_state, ch.last_stamp_ns = state, paired.stamp_ns

@@ -15,7 +15,8 @@ from typing import NamedTuple, Optional, Tuple
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.exceptions import InvalidTopicNameException, ParameterException
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
 from rclpy.validate_topic_name import validate_topic_name
 
 from sinaflex_master_kinematics.core.geometry import ALL_JOINTS, ENCODER_JOINTS, MOTOR_JOINTS
@@ -229,3 +230,9 @@ def input_qos(p: dict) -> QoSProfile:
     qos.reliability = ReliabilityPolicy.RELIABLE if p['input_qos'] == 'reliable' else \
         qos_profile_sensor_data.reliability
     return qos
+
+
+def output_qos(p: dict) -> QoSProfile:
+    """Return the QoS of the per-cycle outputs: reliable, keep last output_depth, volatile."""
+    return QoSProfile(depth=p['output_depth'], reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
