@@ -142,6 +142,7 @@ def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
     ch.listening = {k: True for k in ch.listening}
     for pub in ch.publishers.values():
         pub.publish = published.append
+    ch.raw = {k: published.append for k in ch.raw}
     stamp = time.time_ns()
     _feed(n, 'left', 'motor', stamp, MOTOR_JOINTS, [0.0, 0.1, 0.2])
     _feed(n, 'left', 'encoder', stamp, ENCODER_JOINTS, [0.0, 0.2, 0.0, 0.1])

@@ -88,7 +88,7 @@ class HandleChannel:
         self.joints = encoders.JointStateEncoder([joint_names[j] for j in KINEMATIC_JOINTS],
                                                  frame)
         self.gripper = encoders.JointStateEncoder([f'{name}_gripper'], frame)
-        self.publishers, self.listening = {}, {k: False for k in OUTPUTS}
+        self.publishers, self.raw, self.listening = {}, {}, {k: False for k in OUTPUTS}
         lo, hi = model.geometry.limits_array()      # warm up before the first sample
         for ee in (False, True):
             evaluate(model, 0.5 * (np.array(lo) + np.array(hi)), ee_jacobian=ee,
@@ -142,6 +142,14 @@ class HandleChannel:
         self.hysteresis.enter = p['singularity_enter_threshold']
         self.hysteresis.leave = p['singularity_leave_threshold']
 
+    def set_publishers(self, publishers):
+        """Take the output publishers (keys of OUTPUTS)."""
+        self.publishers = publishers
+        # The hand-serialized outputs go to the publisher's publish_raw directly:
+        # Publisher.publish's type checks and handle context cost as much again as the
+        # C++ call (~1 us), 8,000 times a second for a recorder at 1 kHz.
+        self.raw = {k: pub.handle.publish_raw for k, pub in publishers.items()}
+
     def refresh_listening(self):
         """Note which outputs have subscribers (outputs nobody reads are not built)."""
         self.listening = {k: p.get_subscription_count() > 0 for k, p in self.publishers.items()}
@@ -154,41 +162,40 @@ class HandleChannel:
 
     def publish(self, paired, state, within, frame):
         """Publish every listened-to output of one computed sample."""
-        L, P, t = self.listening, self.publishers, paired.stamp_ns
+        L, R, t = self.listening, self.raw, paired.stamp_ns
         near, idx = self.hysteresis.near_singular, state.indices
         if L['dexterity']:
-            P['dexterity'].publish(self.dexterity.encode(
+            R['dexterity'](self.dexterity.encode(
                 t, float(idx.manipulability), float(idx.translational_inverse_condition),
                 float(idx.rotational_inverse_condition), float(idx.sigma_min), near, within))
         if L['cp'] or L['rcm_cp'] or L['kinematics']:
             quat = quaternion_from_rotation(state.R_base_ee)
             if L['cp']:
-                P['cp'].publish(self.pose.encode(t, state.p_base_ee_m.tolist(), quat.tolist()))
+                R['cp'](self.pose.encode(t, state.p_base_ee_m.tolist(), quat.tolist()))
             if L['rcm_cp']:
-                P['rcm_cp'].publish(self.pose.encode(t, state.p_base_rcm_m.tolist(),
-                                                     quat.tolist()))
+                R['rcm_cp'](self.pose.encode(t, state.p_base_rcm_m.tolist(), quat.tolist()))
         if L['js']:
-            P['js'].publish(self.joints.encode(t, paired.q, paired.qd, paired.effort))
+            R['js'](self.joints.encode(t, paired.q, paired.qd, paired.effort))
         if L['cv'] and paired.qd:
-            P['cv'].publish(self.twist.encode(t, ee_twist_base(state.jacobian_ee_base,
-                                                               paired.qd).tolist()))
+            R['cv'](self.twist.encode(t, ee_twist_base(state.jacobian_ee_base,
+                                                       paired.qd).tolist()))
         if L['spatial_jacobian']:
-            P['spatial_jacobian'].publish(self.jacobian.encode(
+            R['spatial_jacobian'](self.jacobian.encode(
                 state.jacobian_ee_base.ravel().tolist()))
         if L['body_jacobian']:
-            P['body_jacobian'].publish(self.jacobian.encode(
+            R['body_jacobian'](self.jacobian.encode(
                 body_jacobian(state.R_base_ee, state.jacobian_ee_base).ravel().tolist()))
         if L['rcm_jacobian']:
-            P['rcm_jacobian'].publish(self.jacobian.encode(
+            R['rcm_jacobian'](self.jacobian.encode(
                 state.jacobian_rcm_base.ravel().tolist()))
         if L['kinematics']:
             header = conversions.make_header(t, frame)
             kin = conversions.handle_kinematics(header, self.name, state, paired.gripper_rad,
                                                 near, quat)
             kin.within_limits = within
-            P['kinematics'].publish(kin)
+            self.publishers['kinematics'].publish(kin)
         if L['gripper']:
-            P['gripper'].publish(self.gripper.encode(t, (paired.gripper_rad,)))
+            R['gripper'](self.gripper.encode(t, (paired.gripper_rad,)))
 
     def silence_s(self, stream=None) -> float:
         """Return the seconds since the last input of a stream (of the quieter when None)."""

@@ -66,8 +66,8 @@ class KinematicsNode(Node):
             ch = HandleChannel(h, HandleModel.from_geometry(self.geometry, h), p,
                                p['joint_names'][h], self._log)
             ns = p['topic_prefix_format'].format(handle=h)
-            ch.publishers = {k: self.create_publisher(kind, f'{ns}/{topic}', out_qos)
-                             for k, (topic, kind) in OUTPUTS.items()}
+            ch.set_publishers({k: self.create_publisher(kind, f'{ns}/{topic}', out_qos)
+                               for k, (topic, kind) in OUTPUTS.items()})
             # raw: the CDR bytes, read by a JointStateReader (~1 us) instead of rclpy
             # building a JointState object (~20 us) for every message.
             for stream in ('motor', 'encoder') if p['input_topics'] == 'separate' else ():
