@@ -16,6 +16,7 @@ sustained without drops.
 """
 
 import argparse
+import json
 import os
 import re
 import signal
@@ -221,6 +222,8 @@ def main():
     ap.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
                     help="one more parameter of the node (repeatable), e.g. "
                          "timer_rate_hz:=10.0")
+    ap.add_argument('--json', action='store_true',
+                    help='also print one JSON line per run (the figures, for scripts)')
     ap.add_argument('--save', metavar='NPZ',
                     help='write the per-output input stamps [ns], handles (1 = left) and '
                          'latencies [ms] of the main run')
@@ -228,13 +231,19 @@ def main():
     opts = dict(depth=args.depth, rt=args.realtime_priority, nice=args.nice,
                 best_effort_observer=not args.reliable_observer, params=args.param,
                 observer=args.observer)
-    run(args.rate, args.duration, args.executor, args.policy, save=args.save, **opts)
+
+    def report(r):
+        if args.json:
+            print(json.dumps({k: (list(v) if isinstance(v, tuple) else v)
+                              for k, v in r.items()}, default=float))
+        return r
+    report(run(args.rate, args.duration, args.executor, args.policy, save=args.save, **opts))
     if args.find_max:
         # Strictly without drops, and (for comparison with earlier figures) below 0.1 %.
         best = tolerated = None
         clean = True                     # every rate so far without a single drop
         for rate in (250, 500, 750, 1000, 1500, 2000, 3000):
-            r = run(rate, 10.0, args.executor, args.policy, **opts)
+            r = report(run(rate, 10.0, args.executor, args.policy, **opts))
             clean = clean and r['drops'] == 0 and not any(r['lost'].values())
             if clean:
                 best = rate
