@@ -198,9 +198,10 @@ class KinematicsNode(Node):
         ch.latency_ns.append(time.time_ns() - paired.stamp_ns)
 
     def _publish_urdf_joints(self):
-        msg = urdf_joint_state(self.channels.values(), self.get_clock().now().to_msg())
-        if msg.name:
-            self.urdf_js_pub.publish(msg)
+        if self.urdf_js_pub.get_subscription_count():       # built only when read
+            msg = urdf_joint_state(self.channels.values(), self.get_clock().now().to_msg())
+            if msg.name:
+                self.urdf_js_pub.publish(msg)
 
     def _publish_markers(self):
         header = Header(stamp=self.get_clock().now().to_msg(), frame_id=self.p['base_frame'])
