@@ -256,6 +256,7 @@ def test_a_silenced_driver_turns_its_handle_stale_within_the_deadline(system):
             for st in arr.status:
                 if st.name.endswith('left handle') and st.level[0] == 2 and \
                         'stale' in st.message:
+                    h.stale_report = arr
                     return t
         return None
     while time.monotonic() - t_silenced < 3 and stale() is None:
@@ -267,7 +268,9 @@ def test_a_silenced_driver_turns_its_handle_stale_within_the_deadline(system):
     assert t_stale is not None
     # Within the deadline plus the check period (deadline / 4) and delivery.
     assert t_stale - t_silenced < DEADLINE_S + DEADLINE_S / 4 + 0.25
-    assert h.latest_diagnostics('right')[2]['stale'] == 'False'
+    # The report that turned the left handle stale has the right one fed and fine.
+    right = [st for st in h.stale_report.status if st.name.endswith('right handle')]
+    assert {kv.key: kv.value for kv in right[0].values}['stale'] == 'False'
 
 
 def test_service_computes_like_the_core(system):
