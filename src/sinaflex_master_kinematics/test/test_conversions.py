@@ -24,7 +24,7 @@ def test_joint_state_round_trip():
     assert conversions.joint_state_values(msg) == (123_456_789_012, ['a', 'b'], [0.5, -1.25])
 
 
-def test_pose_and_jacobian_arrays(state):
+def test_pose_stamped(state):
     header = Header(frame_id='console_base', stamp=conversions.ns_to_stamp(42))
     ps = conversions.pose_stamped(header, state.R_base_ee, state.p_base_ee_m)
     assert ps.header.frame_id == 'console_base'
@@ -33,11 +33,6 @@ def test_pose_and_jacobian_arrays(state):
     o = ps.pose.orientation
     assert np.allclose(rotation_from_quaternion([o.x, o.y, o.z, o.w]), state.R_base_ee,
                        atol=1e-15)
-    arr = conversions.jacobian_array(state.jacobian_rcm_base)
-    assert [d.label for d in arr.layout.dim] == [conversions.JACOBIAN_ROWS,
-                                                 conversions.JACOBIAN_COLS]
-    assert np.array_equal(conversions.jacobian_from_array(arr), state.jacobian_rcm_base)
-    assert arr.data[1] == state.jacobian_rcm_base[0, 1]          # row-major
 
 
 def test_handle_kinematics_message(state, model):
@@ -54,28 +49,6 @@ def test_handle_kinematics_message(state, model):
     d = conversions.dexterity(header, model.name, state, False, True)
     assert d.translational_inverse_condition == float(
         state.indices.translational_inverse_condition)
-
-
-@pytest.mark.parametrize('frame,handle', [('console_base', 'left'), ('b', 'right'),
-                                          ('a_longer_frame_id', 'x')])
-def test_dexterity_encoder_equals_rclpy_serialization(state, frame, handle):
-    from rclpy.serialization import deserialize_message, serialize_message
-    from sinaflex_master_msgs.msg import Dexterity
-    stamp = 1_797_269_809_065_123_456
-    for near, within in ((False, True), (True, False)):
-        header = Header(frame_id=frame, stamp=conversions.ns_to_stamp(stamp))
-        msg = conversions.dexterity(header, handle, state, near, within)
-        idx = state.indices
-        raw = conversions.dexterity_encoder(frame, handle).encode(
-            stamp, float(idx.manipulability), float(idx.translational_inverse_condition),
-            float(idx.rotational_inverse_condition), float(idx.sigma_min), near, within)
-        want = serialize_message(msg)
-        # Fast DDS leaves alignment padding uninitialised (ours is zeros) and may pad the
-        # end; every other byte is the same.
-        assert 0 <= len(want) - len(raw) < 4
-        differ = [i for i in range(len(raw)) if raw[i] != want[i]]
-        assert len(differ) <= 10 and all(raw[i] == 0 for i in differ)
-        assert deserialize_message(raw, Dexterity) == msg
 
 
 def test_markers_and_diagnostics(state, model):

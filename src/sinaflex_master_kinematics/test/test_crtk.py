@@ -1,10 +1,12 @@
-"""core/crtk.py: the EE twist and the body Jacobian against finite differences of the pose."""
+"""The EE twist (core/crtk.py) and the body Jacobian the node publishes, against finite
+differences of the pose."""
 
 import numpy as np
 
-from sinaflex_master_kinematics.core.crtk import body_jacobian, ee_twist_base
+from sinaflex_master_kinematics.core.crtk import ee_twist_base
 from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.geometry import load_geometry
+from sinaflex_master_kinematics.core.jacobian import jacobian_in_ee_frame
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 
@@ -29,7 +31,7 @@ def test_twist_and_body_jacobian_equal_finite_differences(rng):
                 a, b = evaluate(model, q + e), evaluate(model, q - e)
                 fd_body[:3, i] = R.T @ (a.p_base_ee_m - b.p_base_ee_m) / (2 * h)
                 fd_body[3:, i] = _vee(R.T @ (a.R_base_ee - b.R_base_ee) / (2 * h))
-            assert np.allclose(body_jacobian(R, st.jacobian_ee_base), fd_body, atol=1e-6)
+            assert np.allclose(jacobian_in_ee_frame(st.jacobian_ee_base, R), fd_body, atol=1e-6)
             a, b = evaluate(model, q + h * qd), evaluate(model, q - h * qd)
             v = (a.p_base_ee_m - b.p_base_ee_m) / (2 * h)
             w = _vee((a.R_base_ee - b.R_base_ee) / (2 * h) @ R.T)

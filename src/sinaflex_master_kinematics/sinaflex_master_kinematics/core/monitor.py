@@ -198,7 +198,7 @@ class SampleValidator:
             torques = tuple([k * efforts[i] for k, i in zip(self._effort_scales, where)])
             if not all(map(math.isfinite, torques)):
                 torques = ()
-        return new_stream_sample((self.stream, sec * NS_PER_S + nanosec, joints, plan.notes,
+        return new_stream_sample((self.stream, stamp_ns(sec, nanosec), joints, plan.notes,
                                   rates, torques))
 
 

@@ -1,10 +1,7 @@
-"""The only module that touches message types: ROS messages <-> plain values and arrays.
+"""ROS message objects <-> plain values, for what is not hand-serialized (wire/encoders.py).
 
 Data flows one way: JointState -> (stamp, names, positions) -> core -> HandleState -> msgs.
 """
-
-from functools import lru_cache
-import struct
 
 import numpy as np
 
@@ -13,26 +10,23 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped
 from sensor_msgs.msg import JointState
 from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
-from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
+from std_msgs.msg import Header
 from visualization_msgs.msg import Marker
 
 from sinaflex_master_kinematics.core.evaluation import HandleState
-from sinaflex_master_kinematics.wire.joint_state_cdr import AFTER_STAMP, CDR_LE_HEADER, CdrFields
+from sinaflex_master_kinematics.core.monitor import NS_PER_S, stamp_ns
 from sinaflex_master_kinematics.core.kinematics import quaternion_from_rotation
-
-JACOBIAN_ROWS = 'rows [vx vy vz wx wy wz]'
-JACOBIAN_COLS = 'cols [theta1 theta2 theta3 yaw pitch roll]'
 
 
 def stamp_to_ns(stamp) -> int:
     """builtin_interfaces/Time -> integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    return stamp_ns(int(stamp.sec), int(stamp.nanosec))
 
 
 def ns_to_stamp(ns: int) -> Time:
     """Integer nanoseconds -> builtin_interfaces/Time."""
     t = Time()
-    t.sec, t.nanosec = int(ns // 1_000_000_000), int(ns % 1_000_000_000)
+    t.sec, t.nanosec = divmod(int(ns), NS_PER_S)
     return t
 
 
@@ -74,23 +68,6 @@ def pose_stamped(header: Header, R, p, quat_xyzw=None) -> PoseStamped:
     msg.header = header
     msg.pose = pose(R, p, quat_xyzw)
     return msg
-
-
-def jacobian_array(jacobian) -> Float64MultiArray:
-    """A 6x6 Jacobian as a row-major Float64MultiArray with labelled dimensions."""
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=JACOBIAN_ROWS, size=6, stride=36),
-                      MultiArrayDimension(label=JACOBIAN_COLS, size=6, stride=6)]
-    msg.data = np.ascontiguousarray(jacobian, dtype=float).ravel().tolist()
-    return msg
-
-
-def jacobian_from_array(msg: Float64MultiArray) -> np.ndarray:
-    """Inverse of :func:`jacobian_array` (checks the layout)."""
-    dims = msg.layout.dim
-    if len(dims) != 2 or dims[0].size != 6 or dims[1].size != 6 or len(msg.data) != 36:
-        raise ValueError('not a 6x6 row-major Jacobian array')
-    return np.array(msg.data, dtype=float).reshape(6, 6)
 
 
 def _finite_or(value, fallback):
@@ -143,40 +120,6 @@ def dexterity(header: Header, handle: str, state: HandleState, near_singular: bo
     msg.near_singular = bool(near_singular)
     msg.within_limits = bool(within_limits)
     return msg
-
-
-class DexterityEncoder:
-    """sinaflex_master_msgs/Dexterity of one handle and frame, serialized by hand.
-
-    CDR, little-endian, as rosidl lays it out: the stamp, then the frame id and the handle
-    name (both fixed here, so their bytes are prepared once), the four float64 (aligned to 8
-    bytes) and the two bools. One struct.pack (~1 us) where building the message object and
-    letting rclpy convert and serialize it costs ~15 us, 4,000 times a second at 1 kHz per
-    stream. Tests check the bytes against rclpy's serialize_message; the publisher takes them
-    as they are (Publisher.publish(bytes)).
-    """
-
-    def __init__(self, frame_id: str, handle: str):
-        fields = CdrFields(AFTER_STAMP)
-        fields.string(frame_id)
-        fields.string(handle, 8)         # the float64 that follow
-        self._struct = struct.Struct(f'<4siI{len(fields.data)}s4d??')
-        self._middle = fields.data
-
-    def encode(self, stamp_ns: int, manipulability: float, translational: float,
-               rotational: float, sigma_min: float, near_singular: bool,
-               within_limits: bool) -> bytes:
-        """The serialized message (stamp [ns]; indices as in Dexterity.msg)."""
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        return self._struct.pack(CDR_LE_HEADER, sec, nanosec, self._middle,
-                                 manipulability, translational, rotational, sigma_min,
-                                 near_singular, within_limits)
-
-
-@lru_cache(maxsize=16)
-def dexterity_encoder(frame_id: str, handle: str) -> DexterityEncoder:
-    """The (cached) :class:`DexterityEncoder` of a frame and handle."""
-    return DexterityEncoder(frame_id, handle)
 
 
 def gripper_joint_state(header: Header, handle: str, gripper_rad: float) -> JointState:

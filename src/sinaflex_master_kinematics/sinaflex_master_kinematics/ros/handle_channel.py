@@ -20,8 +20,9 @@ from sinaflex_master_msgs.msg import Dexterity, HandleKinematics
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
-from sinaflex_master_kinematics.core.crtk import body_jacobian, ee_twist_base
+from sinaflex_master_kinematics.core.crtk import ee_twist_base
 from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.jacobian import jacobian_in_ee_frame
 from sinaflex_master_kinematics.core.geometry import KINEMATIC_JOINTS
 from sinaflex_master_kinematics.core import monitor
 from sinaflex_master_kinematics.core.kinematics import link_points, quaternion_from_rotation
@@ -184,7 +185,7 @@ class HandleChannel:
                 state.jacobian_ee_base.ravel().tolist()))
         if L['body_jacobian']:
             R['body_jacobian'](self.jacobian.encode(
-                body_jacobian(state.R_base_ee, state.jacobian_ee_base).ravel().tolist()))
+                jacobian_in_ee_frame(state.jacobian_ee_base, state.R_base_ee).ravel().tolist()))
         if L['rcm_jacobian']:
             R['rcm_jacobian'](self.jacobian.encode(
                 state.jacobian_rcm_base.ravel().tolist()))

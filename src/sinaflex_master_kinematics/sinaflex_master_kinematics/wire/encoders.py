@@ -11,9 +11,8 @@ Tests compare every encoder's output with rclpy's ``serialize_message`` of the s
 
 import struct
 
+from sinaflex_master_kinematics.core.monitor import NS_PER_S
 from sinaflex_master_kinematics.wire.joint_state_cdr import AFTER_STAMP, CDR_LE_HEADER, CdrFields
-
-NS_PER_S = 1_000_000_000
 JACOBIAN_ROWS = 'rows [vx vy vz wx wy wz]'
 JACOBIAN_COLS = 'cols [theta1 theta2 theta3 yaw pitch roll]'
 
