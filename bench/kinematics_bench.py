@@ -164,9 +164,9 @@ def main():
 
     from sinaflex_master_analysis.workspace.sweep import make_grid, run_sweep
     grid = make_grid(geometry)
-    run_sweep(model, grid)
+    points = run_sweep(model, grid).q.shape[0]
     sweep = best_of(args.repeat, lambda: run_sweep(model, grid))
-    say(f'default sweep compute (run_sweep, {grid.full_size:,} grid points): best '
+    say(f'default sweep compute (run_sweep, {points:,} points): best '
         f'{sweep[0]:.3f} s, worst {sweep[1]:.3f} s (target <= 0.1 s)')
     if args.json:
         print(json.dumps({'scalar_median_us': round(scalar[0], 3),

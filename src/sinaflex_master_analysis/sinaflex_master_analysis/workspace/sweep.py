@@ -6,7 +6,7 @@ interference rule forbids. Two facts of the kinematics make it cheap (both are t
 - every dexterity index is invariant under theta1 (a rigid turn about the base z axis) and
   under roll (the last joint: no Jacobian column depends on it), so indices are computed once
   per distinct (theta2, theta3, yaw, pitch) and gathered for every grid point;
-- positions need the full grid but no Jacobian: one FK pass in chunks.
+- positions need no Jacobian and are separable (the RCM and the EE offset tabulated).
 Memory stays bounded: the (N, 6, 6) Jacobians are never formed for the grid.
 """
 
@@ -17,8 +17,8 @@ from typing import Callable, Dict, Optional, Tuple
 import numpy as np
 
 from sinaflex_master_kinematics.core.evaluation import evaluate
-from sinaflex_master_kinematics.core.kinematics import (HandleModel, forward_kinematics,
-                                                        interference_free)
+from sinaflex_master_kinematics.core.kinematics import (HandleModel, ee_offset_m,
+                                                        forward_kinematics, interference_free)
 
 SWEPT_JOINTS = ('theta1', 'theta2', 'theta3', 'yaw', 'pitch')
 DEFAULT_COUNTS = (11, 11, 11, 20, 21)
@@ -135,6 +135,25 @@ def index_tables(model, grid, characteristic_length_m, points=('rcm', 'ee')):
     return tables
 
 
+def _position_tables(model, grid):
+    """
+    Tabulate the RCM per (theta1..3) and the EE offset per (theta1, theta3, yaw, pitch).
+
+    Positions are separable (eq 5; the orientation does not depend on theta2), so the grid's
+    508,200 positions need ~50,000 evaluations of the chain.
+    """
+    a1, a2, a3 = np.meshgrid(grid.theta1, grid.theta2, grid.theta3, indexing='ij')
+    zeros = np.zeros(a1.size)
+    q_arm = np.stack([a1.ravel(), a2.ravel(), a3.ravel(), zeros, zeros, zeros], axis=1)
+    rcm_table = forward_kinematics(model, q_arm).p_base_rcm_m.reshape(a1.shape + (3,))
+    b1, b3, by, bp = np.meshgrid(grid.theta1, grid.theta3, grid.yaw, grid.pitch,
+                                 indexing='ij')
+    zeros = np.zeros(b1.size)
+    q_or = np.stack([b1.ravel(), zeros, b3.ravel(), by.ravel(), bp.ravel(), zeros], axis=1)
+    R = forward_kinematics(model, q_or).R_base_ee
+    return rcm_table, ee_offset_m(model, R).reshape(b1.shape + (3,))
+
+
 def _grid_points(grid, pairs):
     """Flat C-order indices of the valid points and the 6-D shape they index."""
     n1, n2, n3, ny, npch = (len(getattr(grid, j)) for j in SWEPT_JOINTS)
@@ -153,11 +172,14 @@ def _chunk_joints(grid, flat_chunk, shape):
 def _iter_chunks(model, grid, chunk):
     """Yield (n_valid, slice, grid subscripts, q (n, 6), p_rcm, p_ee) chunk by chunk."""
     flat, shape = _grid_points(grid, valid_pairs(model.geometry, grid))
+    rcm_table, off_table = _position_tables(model, grid)
     for start in range(0, max(flat.size, 1), chunk):
         sl = slice(start, min(start + chunk, flat.size))
         sub, qc = _chunk_joints(grid, flat[sl], shape)
-        fk = forward_kinematics(model, qc)
-        yield flat.size, sl, sub, qc, fk.p_base_rcm_m, fk.p_base_ee_m
+        p_rcm = rcm_table[sub[0], sub[1], sub[2]]
+        # The same sum as the core's pose (p_rcm + offset): bit-identical positions.
+        p_ee = p_rcm + off_table[sub[0], sub[2], sub[3], sub[4]]
+        yield flat.size, sl, sub, qc, p_rcm, p_ee
 
 
 def grid_positions(model: HandleModel, grid: SweepGrid, chunk: int = 65536):

@@ -314,6 +314,13 @@ def _link_points_of(k, q, out):
 
 
 @formula
+def _ee_offsets_of(k, R, out):
+    for i in range(R.shape[0]):
+        r = (R[i, 0], R[i, 1], R[i, 2], R[i, 3], R[i, 4], R[i, 5], R[i, 6], R[i, 7], R[i, 8])
+        out[i, 0], out[i, 1], out[i, 2] = ee_offset(k, r)
+
+
+@formula
 def _quaternions_of(R, out):
     for i in range(R.shape[0]):
         r = (R[i, 0], R[i, 1], R[i, 2], R[i, 3], R[i, 4], R[i, 5], R[i, 6], R[i, 7], R[i, 8])
@@ -369,6 +376,15 @@ def link_points(model: HandleModel, q) -> np.ndarray:
     return out.reshape(lead + (5, 3))
 
 
+def ee_offset_m(model: HandleModel, R_base_ee) -> np.ndarray:
+    """Eq (5)'s ``R_base_ee [0, 0, r_ee]``: the EE point relative to the RCM [m], (..., 3)."""
+    R = np.asarray(R_base_ee, dtype=float)
+    rows = np.ascontiguousarray(R.reshape(-1, 9))
+    out = np.empty((rows.shape[0], 3))
+    _ee_offsets_of(model.constants, rows, out)
+    return out.reshape(R.shape[:-2] + (3,))
+
+
 def quaternion_from_rotation(R) -> np.ndarray:
     """Unit quaternion [x, y, z, w] (w >= 0) of rotation matrices (..., 3, 3)."""
     R = np.asarray(R, dtype=float)
@@ -413,6 +429,6 @@ def interference_free(geometry: ConsoleGeometry, q):
 
 
 __all__ = ['HandleModel', 'handle_models', 'ForwardKinematics', 'forward_kinematics',
-           'link_points', 'interference_free', 'quaternion_from_rotation',
+           'ee_offset_m', 'link_points', 'interference_free', 'quaternion_from_rotation',
            'rotation_from_quaternion', 'within_limits', 'as_joint_array', 'M_GIMBAL',
            'HANDLE_NAMES']
