@@ -18,6 +18,8 @@ def register(sub):
     sw.add_argument('--out', default='reports/workspace', metavar='DIR',
                     help='output directory (default %(default)s)')
     sw.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    sw.add_argument('--no-interactive', action='store_true',
+                    help='report.html without the interactive (plotly) views')
     sw.set_defaults(func=run)
 
 
@@ -73,7 +75,7 @@ def run(args, out):
     if result.q.shape[0] == 0:
         raise InputError('no grid point satisfies the interference rule; widen '
                          'interference.theta2_minus_theta3_rad or the theta2/theta3 limits')
-    steps = 1 + (REPORT_STEPS if not args.no_figures else 3)
+    steps = 1 + (REPORT_STEPS if not args.no_figures else 3) + (not args.no_interactive)
     with tqdm(total=steps, desc='write', unit='step', disable=None, file=sys.stderr,
               leave=False) as bar, _Ticking(bar) as ticking:
         bar.set_postfix_str('readings per length unit', refresh=False)
@@ -81,7 +83,8 @@ def run(args, out):
                                                result.readings)
         ticking.step('readings')
         summary = write_report(out_dir, model, grid, result, args.index, readings, by_unit,
-                               t_start, make_figures=not args.no_figures, step=ticking.step)
+                               t_start, make_figures=not args.no_figures, step=ticking.step,
+                               interactive=not args.no_interactive)
     ext = summary['extent_mm']
     out.write(
         f"{summary['points']:,} points ({summary['removed_by_interference']:,} removed by the "

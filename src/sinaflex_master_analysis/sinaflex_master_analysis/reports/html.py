@@ -90,34 +90,58 @@ def write_npz(path: str, compressed: bool = True, **arrays) -> None:
         (np.savez_compressed if compressed else np.savez)(tmp, **arrays)
 
 
-def img(png_bytes: bytes, alt: str) -> str:
-    """An <img> with the PNG embedded as a data URI (the page needs no other file)."""
+class Markup(str):
+    """
+    Mark a string as HTML this package wrote itself.
+
+    Only a ``Markup`` is embedded as it is; every other value a report puts on a page goes
+    through :func:`escape` (a topic named ``<b>x`` stays text).
+    """
+
+
+def escape(value) -> 'Markup':
+    """Escape a value for HTML text or an attribute, unless it is already ``Markup``."""
+    if isinstance(value, Markup):
+        return value
+    return Markup(html.escape(str(value), quote=True))
+
+
+def img(png_bytes: bytes, alt: str) -> Markup:
+    """Embed a PNG as a data URI in an <img> (the page needs no other file)."""
     data = base64.b64encode(png_bytes).decode('ascii')
-    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+    return Markup(f'<img alt="{escape(alt)}" src="data:image/png;base64,{data}">')
 
 
-def table(header, rows) -> str:
-    """An HTML table; cells are escaped unless they are already markup (start with '<')."""
+def table(header, rows) -> Markup:
+    """Build an HTML table; every cell is escaped unless it is ``Markup``."""
     def cell(v):
         if isinstance(v, float):
             return f'{v:.4g}'
-        s = str(v)
-        return s if s.startswith('<') else html.escape(s)
-    head = ''.join(f'<th>{html.escape(str(h))}</th>' for h in header)
+        return escape(v)
+    head = ''.join(f'<th>{escape(h)}</th>' for h in header)
     body = ''.join('<tr>' + ''.join(f'<td>{cell(v)}</td>' for v in r) + '</tr>' for r in rows)
-    return f'<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+    return Markup(f'<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>')
 
 
-def page(title: str, sections) -> str:
-    """A complete, self-contained HTML page from (heading, html) sections."""
-    style = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}'
-             'table{border-collapse:collapse;margin:.6em 0}td,th{border:1px solid #bbb;'
-             'padding:3px 8px;text-align:right}th{background:#eee}img{max-width:100%}'
-             'pre{background:#f6f6f6;padding:8px;overflow-x:auto}.ok{color:#080}'
-             '.bad{color:#b00}')
-    parts = [f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{html.escape(title)}'
-             f'</title><style>{style}</style></head><body><h1>{html.escape(title)}</h1>']
+STYLE = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}'
+         'table{border-collapse:collapse;margin:.6em 0}td,th{border:1px solid #bbb;'
+         'padding:3px 8px;text-align:right}th{background:#eee}img{max-width:100%}'
+         'pre{background:#f6f6f6;padding:8px;overflow-x:auto}.ok{color:#080}'
+         '.bad{color:#b00}.note{color:#555;font-size:90%}'
+         '.sx-figure{width:100%;margin:.4em 0 1.2em 0}')
+
+
+def page(title: str, sections, head: str = '') -> str:
+    """
+    Build a complete, self-contained HTML page from (heading, html) sections.
+
+    Headings are escaped; a body is embedded as it is (the caller built it from escaped
+    parts). ``head`` is markup for the page's <head> (the plotting library, once).
+    """
+    parts = [f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
+             f'<title>{escape(title)}</title><style>{STYLE}</style>{head}</head><body>'
+             f'<h1>{escape(title)}</h1>']
     for heading, body in sections:
-        parts.append(f'<h2>{html.escape(heading)}</h2>\n{body}')
+        parts.append(f'<h2>{escape(heading)}</h2>\n{body}')
     parts.append('</body></html>')
     return '\n'.join(parts)

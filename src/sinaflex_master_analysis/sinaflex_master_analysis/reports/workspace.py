@@ -9,7 +9,8 @@ import yaml
 
 from sinaflex_master_analysis.reports import plots
 from sinaflex_master_analysis.workspace.ceiling import ANALYTIC_BOUND
-from sinaflex_master_analysis.reports.html import (img, page, table, write_json_atomic, write_npz,
+from sinaflex_master_analysis.reports.html import (Markup, escape, img, page, table,
+                                                   write_json_atomic, write_npz,
                                                    write_text_atomic)
 from sinaflex_master_analysis.workspace.sweep import (READINGS, index_tables, valid_pairs,
                                                       envelope, index_statistics)
@@ -106,7 +107,33 @@ def build_summary(model, grid, result, index, readings, by_unit, elapsed):
 
 
 def _status(ok):
-    return '<span class="ok">yes</span>' if ok else '<span class="bad">no</span>'
+    return Markup('<span class="ok">yes</span>' if ok else '<span class="bad">no</span>')
+
+
+def interactive_views(result, index, label, handle):
+    """
+    Build the interactive workspace views; return (FigureSet, [(heading, markup)]).
+
+    The EE and RCM clouds (rotatable, coloured by a selectable index, hover: joints and
+    indices) and the iso-index planes with a slider for the plane offset.
+    """
+    from sinaflex_master_analysis.reports import interactive
+    figs = interactive.FigureSet('ws')
+    readings = {k: result.readings[k] for k in interactive.INDEX_NAMES if k in result.readings}
+    colour_by = index if index in readings else 'translational'
+    fig, how = interactive.workspace_clouds(
+        result.q, [('EE', result.p_ee_m), ('RCM', result.p_rcm_m)], readings,
+        f'EE and RCM workspace, {handle} handle', paper_extent_mm=PAPER['extent_mm'],
+        colour_by=colour_by)
+    sections = [('Interactive: the workspace in 3-D', figs.figure(fig, 660) + Markup(
+        '<p class="note">Drag to turn, scroll to zoom, hover a point for its joints and '
+        'indices; the menu picks the colouring index; click "RCM points" in the legend for '
+        f'the RCM cloud. {escape(how)}</p>'))]
+    fig, how = interactive.iso_planes(result.p_ee_m, result.readings[index], label)
+    sections.append(('Interactive: iso-index planes (Fig 5)',
+                     figs.figure(fig, 520)
+                     + Markup(f'<p class="note">{escape(how)}</p>')))
+    return figs, sections
 
 
 # Files write_report writes with figures (each reported to ``step`` once written).
@@ -114,11 +141,12 @@ REPORT_STEPS = 8
 
 
 def write_report(out_dir, model, grid, result, index, readings, by_unit, t_start,
-                 make_figures=True, step=None):
+                 make_figures=True, step=None, interactive=True):
     """
     Write points.npz, figures and report.html, then summary.json last (atomically).
 
-    ``step(name)`` is called after each file (REPORT_STEPS with figures, 3 without).
+    ``step(name)`` is called after each file (REPORT_STEPS with figures, 3 without), and
+    once more after the interactive views (``interactive``: the plotly views on the page).
     """
     step = step or (lambda name: None)
     t_compute = result.elapsed_s
@@ -154,8 +182,13 @@ def write_report(out_dir, model, grid, result, index, readings, by_unit, t_start
         step('histogram_full_jacobian.png')
     elapsed = {'compute': t_compute, 'total': time.perf_counter() - t_start}
     summary = build_summary(model, grid, result, index, readings, by_unit, elapsed)
+    figs, views = None, []
+    if interactive:
+        label = index if index != 'manipulability' else 'manipulability (full J)'
+        figs, views = interactive_views(result, index, label, model.name)
+        step('interactive views')
     write_text_atomic(os.path.join(out_dir, 'report.html'),
-                      render_html(summary, figures))
+                      render_html(summary, figures, views, figs.head() if figs else ''))
     step('report.html')
     summary['elapsed_s']['total'] = time.perf_counter() - t_start
     write_json_atomic(os.path.join(out_dir, 'summary.json'), summary)
@@ -163,8 +196,8 @@ def write_report(out_dir, model, grid, result, index, readings, by_unit, t_start
     return summary
 
 
-def render_html(s, figures):
-    """The report page (images embedded as data URIs)."""
+def render_html(s, figures, views=(), head=''):
+    """Build the report page: tables, interactive ``views``, images as data URIs."""
     ext = s['extent_mm']
     paper = s['paper']
     r = s['readings']
@@ -196,7 +229,7 @@ def render_html(s, figures):
     ceiling = s['ceiling']
     sections = [
         ('Paper vs this sweep', table(('quantity', 'paper', 'ours', 'within tolerance'), rows)
-         + f"<p>Handle <b>{s['handle']}</b>, index <b>{html.escape(s['index'])}</b>: "
+         + f"<p>Handle <b>{escape(s['handle'])}</b>, index <b>{html.escape(s['index'])}</b>: "
            f"{html.escape(s['index_definition'])}. Points removed by the interference rule: "
            f"{s['removed_by_interference']:,}. Compute {s['elapsed_s']['compute']:.2f} s.</p>"),
         ('Which reading reproduces the paper', (
@@ -222,6 +255,7 @@ def render_html(s, figures):
             + table(('length unit', 'reading', 'GCI', 'min', 'max', 'above 0.44'),
                     unit_rows))),
     ]
+    sections.extend(views)
     for name, alt in (('fig3_workspace.png', 'Fig 3: workspace point cloud'),
                       ('fig4_index_cloud.png', 'Fig 4: index over the workspace'),
                       ('fig5_iso_planes.png', 'Fig 5: iso-index points in three planes'),
@@ -236,7 +270,7 @@ def render_html(s, figures):
                                  f"{html.escape(str(s['geometry_source']))}</p><pre>"
                      + html.escape(yaml.safe_dump(s['geometry'], sort_keys=False))
                      + '</pre>'))
-    return page('Sinaflex master handle: workspace and dexterity', sections)
+    return page('Sinaflex master handle: workspace and dexterity', sections, head)
 
 
 __all__ = ['reading_statistics', 'write_report', 'build_summary', 'PAPER', 'READINGS']

@@ -1,0 +1,474 @@
+"""
+Interactive figures of the reports (plotly), embedded in self-contained pages.
+
+A page that has figures carries plotly.js once, inline in its <head> (no CDN: the page works
+offline); every figure is a <div> and a short script that draws it. Large data sets are
+reduced before they are embedded (one grid point per voxel, min/max per time bucket) and each
+figure says how: a page stays within ``PAGE_BUDGET_BYTES``. Strings that reach a figure (names,
+titles, hover text) are escaped: plotly renders a subset of HTML in its text.
+"""
+
+import html
+import json
+
+import numpy as np
+
+from sinaflex_master_analysis.reports.html import Markup, escape
+
+PAGE_BUDGET_BYTES = 10 * 1024 * 1024
+CLOUD_POINTS = 24_000         # grid points per 3-D cloud: the shape reads, the page stays small
+TIMELINE_BUCKETS = 3_000      # min/max buckets per handle's timeline (6,000 points)
+PATH_POINTS = 6_000           # points per handle's 3-D path
+MAX_SPANS = 400               # shaded near-singular spans per handle
+INDEX_NAMES = ('translational', 'manipulability', 'rotational')
+JOINT_NAMES = ('theta1', 'theta2', 'theta3', 'yaw', 'pitch', 'roll')
+CONFIG = {'displaylogo': False, 'responsive': True, 'scrollZoom': True}
+
+# Counts the figures still drawing; when none is left the page says so on <body> (for a
+# reader's script or a test: data-figures="rendered", or "failed").
+_RUNTIME_JS = """
+window.sxPending = 0;
+window.sxTimes = {};
+window.sxDraw = function (id, fig, config, after) {
+  var t0 = performance.now();
+  window.sxPending += 1;
+  Plotly.newPlot(id, fig.data, fig.layout, config).then(function (gd) {
+    window.sxTimes[id] = Math.round(performance.now() - t0);
+    if (after) { after(gd); }
+    window.sxPending -= 1;
+    if (window.sxPending === 0) { document.body.dataset.figures = 'rendered'; }
+  }, function (err) {
+    document.body.dataset.figures = 'failed';
+    console.error('figure ' + id + ' failed: ' + err);
+  });
+};
+"""
+
+
+def text(value) -> str:
+    """Escape a string for plotly's text (it renders <b>, <i>, <a> ...; entities decode)."""
+    return html.escape(str(value), quote=False)
+
+
+class FigureSet:
+    """The interactive figures of one page: each as a <div>, plotly.js once in the head."""
+
+    def __init__(self, prefix='fig'):
+        self.prefix = prefix
+        self.count = 0
+
+    def head(self) -> Markup:
+        """Return the <head> markup: plotly.js inline and the drawing helper, or nothing."""
+        if not self.count:
+            return Markup('')
+        from plotly.offline import get_plotlyjs
+        return Markup('<script>' + get_plotlyjs() + '</script><script>' + _RUNTIME_JS
+                      + '</script>')
+
+    def figure(self, fig, height_px=560, after_js=None, div_id=None) -> Markup:
+        """
+        Return the <div> and the script that draws ``fig``.
+
+        ``after_js``: the body of a JavaScript function of ``gd`` (the drawn figure's
+        element), run once it is drawn (linking figures).
+        """
+        import plotly.io as pio
+        self.count += 1
+        div_id = div_id or f'{self.prefix}-{self.count}'
+        # plotly's JSON escapes <, > and / (no </script> inside), numpy arrays go as typed
+        # arrays (base64): a float32 costs 5.3 bytes, not ~10 as text.
+        spec = pio.to_json(fig, validate=False)
+        after = f'function (gd) {{ {after_js} }}' if after_js else 'null'
+        return Markup(
+            f'<div id="{escape(div_id)}" class="sx-figure" style="height:{int(height_px)}px">'
+            f'</div><script>sxDraw({json.dumps(div_id)}, {spec}, {json.dumps(CONFIG)}, '
+            f'{after});</script>')
+
+
+def _layout_3d(title):
+    axis = {'showbackground': True, 'backgroundcolor': '#f4f4f8'}
+    return {'title': {'text': text(title), 'font': {'size': 14}},
+            'margin': {'l': 0, 'r': 0, 't': 40, 'b': 0},
+            'scene': {'xaxis': {'title': {'text': 'x [mm]'}, **axis},
+                      'yaxis': {'title': {'text': 'y [mm]'}, **axis},
+                      'zaxis': {'title': {'text': 'z [mm]'}, **axis},
+                      'aspectmode': 'data'},
+            'legend': {'x': 0, 'y': 1, 'bgcolor': 'rgba(255,255,255,0.7)'},
+            'template': 'plotly_white'}
+
+
+def voxel_representatives(points_m, budget=CLOUD_POINTS, seed=0):
+    """
+    Choose one point per occupied voxel, with the voxel as small as the budget allows.
+
+    Returns (indices into ``points_m``, voxel edge [m]; 0 when every point fits). The
+    representative of a voxel is a point drawn at random (seeded) among those inside it: a
+    real grid point, whose joints and indices the figure can show.
+    """
+    n = len(points_m)
+    order = np.random.default_rng(seed).permutation(n)     # order[r]: the point of rank r
+    if n <= budget:
+        return np.sort(order), 0.0
+    lo = points_m.min(axis=0)
+    ext = np.maximum(points_m.max(axis=0) - lo, 1e-9)
+    # The edge that would give ``budget`` voxels if the box were full: the cloud fills only
+    # part of it, so start below that and grow.
+    edge = 0.5 * float(np.prod(ext) / budget) ** (1 / 3)
+    while True:
+        cell = np.floor((points_m - lo) / edge).astype(np.int64)
+        span = cell.max(axis=0) + 1
+        keys = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+        ranked = np.sort(keys[order] * n + np.arange(n))    # by voxel, then by rank
+        first = np.flatnonzero(np.diff(ranked // n, prepend=-1))
+        if len(first) <= budget:
+            return np.sort(order[ranked[first] % n]), edge
+        edge *= 1.08
+
+
+def _nice_top(v):
+    """Return the colour scale's top for an index whose maximum is ``v``."""
+    if not np.isfinite(v) or v <= 0 or v > 0.5:
+        return 1.0
+    return float(np.ceil(v * 20) / 20)
+
+
+def _box_lines(lo, hi):
+    """x, y, z lists (None between segments) of the 12 edges of a box."""
+    xs, ys, zs = [], [], []
+    corners = [(a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
+    for i, p in enumerate(corners):
+        for q in corners[i + 1:]:
+            if sum(u != v for u, v in zip(p, q)) == 1:
+                for c in (p, q):
+                    xs.append(float((lo, hi)[c[0]][0]))
+                    ys.append(float((lo, hi)[c[1]][1]))
+                    zs.append(float((lo, hi)[c[2]][2]))
+                xs.append(None)
+                ys.append(None)
+                zs.append(None)
+    return xs, ys, zs
+
+
+def workspace_clouds(q, clouds, readings, title, paper_extent_mm=None,
+                     colour_by='translational', budget=CLOUD_POINTS, seed=0):
+    """
+    Build rotatable 3-D clouds coloured by a selectable index; return (figure, how reduced).
+
+    ``q``: (N, J) joints [rad]; ``clouds``: [(name, (N, 3) positions [m])], the first shown,
+    the others a legend click away; ``readings``: index name -> (N,) values. One scene for all
+    of them (one WebGL context). Hovering a point shows its joints and indices. Each cloud's
+    bounding box is drawn, and the paper's envelope (its size; the paper gives no position)
+    centred on the first cloud's box when ``paper_extent_mm`` is given.
+    """
+    import plotly.graph_objects as go
+    names = [k for k in INDEX_NAMES if k in readings]
+    colour_by = colour_by if colour_by in names else names[0]
+    joints = JOINT_NAMES[:q.shape[1]]
+    # Colours as bytes (0..255 over 0..top of each index): 1.3 bytes a point on the page,
+    # against 5.3 for a float; the hover shows the exact float32 values. The full-J index
+    # tops out near 0.1, so each index gets its own top.
+    tops = {k: _nice_top(float(np.max(readings[k]))) for k in names}
+    ticks = {k: {'tickvals': [round(255 * f / 5) for f in range(6)],
+                 'ticktext': [f'{tops[k] * f / 5:.3g}' for f in range(6)]} for k in names}
+    points, boxes, colours, hows = [], [], {k: [] for k in names}, []
+    for c, (point_name, p_m) in enumerate(clouds):
+        idx, edge = voxel_representatives(p_m, budget, seed)
+        p = (p_m[idx] * 1000.0).astype(np.float32)
+        custom = np.column_stack([q[idx]] + [readings[k][idx] for k in names]) \
+            .astype(np.float32)
+        for k in names:
+            colours[k].append(np.round(np.clip(readings[k][idx] / tops[k], 0.0, 1.0) * 255)
+                              .astype(np.uint8))
+        hover = '<br>'.join(
+            [f'{text(point_name)} x %{{x:.1f}}, y %{{y:.1f}}, z %{{z:.1f}} mm']
+            + [f'{j} %{{customdata[{k}]:.4f}} rad' for k, j in enumerate(joints)]
+            + [f'{n} %{{customdata[{len(joints) + k}]:.4f}}' for k, n in enumerate(names)])
+        marker = {'size': 2.2, 'color': colours[colour_by][c], 'colorscale': 'Viridis',
+                  'cmin': 0, 'cmax': 255, 'opacity': 0.9, 'showscale': c == 0}
+        if c == 0:
+            marker['colorbar'] = {'title': {'text': text(colour_by)}, 'len': 0.75,
+                                  **ticks[colour_by]}
+        points.append(go.Scatter3d(
+            x=p[:, 0], y=p[:, 1], z=p[:, 2], mode='markers',
+            name=text(f'{point_name} points'), visible=True if c == 0 else 'legendonly',
+            customdata=custom, hovertemplate=hover + '<extra></extra>', marker=marker))
+        lo, hi = p.min(axis=0), p.max(axis=0)
+        bx, by, bz = _box_lines(lo, hi)
+        ext = hi - lo
+        boxes.append(go.Scatter3d(
+            x=bx, y=by, z=bz, mode='lines', line={'color': ('#444', '#8c564b')[c % 2],
+                                                  'width': 3},
+            visible=True if c == 0 else 'legendonly', hoverinfo='skip',
+            name=text(f'{point_name} box {ext[0]:.0f} x {ext[1]:.0f} x {ext[2]:.0f} mm')))
+        if c == 0 and paper_extent_mm is not None:
+            centre = (lo + hi) / 2
+            half = np.asarray(paper_extent_mm, float) / 2
+            bx, by, bz = _box_lines(centre - half, centre + half)
+            e = paper_extent_mm
+            boxes.append(go.Scatter3d(
+                x=bx, y=by, z=bz, mode='lines',
+                line={'color': '#d62728', 'width': 4, 'dash': 'dash'}, hoverinfo='skip',
+                name=text(f"paper's envelope {e[0]:g} x {e[1]:g} x {e[2]:g} mm (centred)")))
+        if edge:
+            hows.append(f'{point_name}: {len(idx):,} of {len(p_m):,} grid points shown, one '
+                        f'per occupied {edge * 1000:.1f} mm voxel (chosen at random, seed '
+                        f'{seed})')
+        else:
+            hows.append(f'{point_name}: all {len(p_m):,} grid points shown')
+    n = len(points)
+    buttons = [{'label': text(k), 'method': 'restyle',
+                'args': [{'marker.color': colours[k],
+                          'marker.colorbar.title.text': text(k),
+                          'marker.colorbar.tickvals': [ticks[k]['tickvals']] * n,
+                          'marker.colorbar.ticktext': [ticks[k]['ticktext']] * n},
+                         list(range(n))]}
+               for k in names]
+    layout = _layout_3d(title)
+    layout['updatemenus'] = [{'buttons': buttons, 'direction': 'down', 'x': 1.0, 'y': 1.0,
+                              'xanchor': 'right', 'yanchor': 'top',
+                              'active': names.index(colour_by), 'showactive': True}]
+    layout['annotations'] = [{'text': 'colour by', 'x': 0.84, 'y': 0.985, 'xref': 'paper',
+                              'yref': 'paper', 'showarrow': False, 'xanchor': 'right'}]
+    fig = go.Figure(points + boxes, layout)
+    how = ('; '.join(hows) + '. A voxel keeps one real grid point, so the cloud keeps its '
+           'shape and every point shown has its own joints and indices.')
+    return fig, how
+
+
+def slab_maps(p_m, values, i, j, k, slabs=12, cell_m=0.012):
+    """
+    Mean of ``values`` over cells of the (i, j) plane, in slabs along axis k.
+
+    Returns (centres of the i cells [mm], of the j cells [mm], slab offsets [mm], maps of shape
+    (slabs, n_j, n_i) with NaN where no point lies).
+    """
+    lo, hi = p_m.min(axis=0), p_m.max(axis=0)
+    ni = max(1, int(np.ceil((hi[i] - lo[i]) / cell_m)))
+    nj = max(1, int(np.ceil((hi[j] - lo[j]) / cell_m)))
+    ci = np.minimum(((p_m[:, i] - lo[i]) / cell_m).astype(np.int64), ni - 1)
+    cj = np.minimum(((p_m[:, j] - lo[j]) / cell_m).astype(np.int64), nj - 1)
+    width = (hi[k] - lo[k]) / slabs or 1.0
+    ck = np.minimum(((p_m[:, k] - lo[k]) / width).astype(np.int64), slabs - 1)
+    flat = (ck * nj + cj) * ni + ci
+    total = np.bincount(flat, weights=values, minlength=slabs * nj * ni)
+    count = np.bincount(flat, minlength=slabs * nj * ni)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        maps = (total / count).reshape(slabs, nj, ni)
+    xs = (lo[i] + (np.arange(ni) + 0.5) * cell_m) * 1000
+    ys = (lo[j] + (np.arange(nj) + 0.5) * cell_m) * 1000
+    offsets = (lo[k] + (np.arange(slabs) + 0.5) * width) * 1000
+    return xs, ys, offsets, maps
+
+
+def iso_planes(p_m, values, label, slabs=12, cell_m=0.012, levels=(0.1, 0.9, 0.1)):
+    """
+    Build the iso-index curves in the X-Y, Y-Z and X-Z planes, each with a slider for its offset.
+
+    Each plane shows the mean index over a slab of the workspace (``slabs`` per axis) on
+    ``cell_m`` cells, coloured, with iso-index lines at ``levels`` (start, end, step); the
+    slider under a plane moves its slab along the third axis.
+    """
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+    planes = (('x', 'y', 0, 1, 2), ('y', 'z', 1, 2, 0), ('x', 'z', 0, 2, 1))
+    fig = make_subplots(rows=1, cols=3, horizontal_spacing=0.07,
+                        subplot_titles=[f'{a.upper()}-{b.upper()} plane'
+                                        for a, b, *_ in planes])
+    sliders = []
+    trace = 0
+    for col, (a, b, i, j, k) in enumerate(planes, start=1):
+        xs, ys, offsets, maps = slab_maps(p_m, values, i, j, k, slabs, cell_m)
+        axis_k = 'xyz'[k]
+        first = trace
+        for s in range(slabs):
+            fig.add_trace(go.Contour(
+                x=np.round(xs, 1), y=np.round(ys, 1), z=maps[s].astype(np.float32),
+                zmin=0, zmax=1, colorscale='Viridis', connectgaps=False,
+                visible=(s == slabs // 2),
+                contours={'start': levels[0], 'end': levels[1], 'size': levels[2],
+                          'coloring': 'heatmap'},
+                line={'width': 1.2, 'color': 'rgba(255,255,255,0.8)'}, showscale=(col == 3),
+                colorbar={'title': {'text': text(label)}, 'len': 0.8},
+                name=text(f'{axis_k} = {offsets[s]:.0f} mm'),
+                hovertemplate=(f'{a} %{{x:.0f}} mm, {b} %{{y:.0f}} mm, {axis_k} '
+                               f'{offsets[s]:.0f} mm<br>{text(label)} %{{z:.3f}}<extra></extra>')),
+                row=1, col=col)
+        count = slabs
+        steps = [{'method': 'restyle', 'label': f'{offsets[s]:.0f}',
+                  'args': [{'visible': [m == s for m in range(count)]},
+                           list(range(first, first + count))]} for s in range(slabs)]
+        trace += count
+        dom = fig.layout[f'xaxis{col if col > 1 else ""}'].domain
+        sliders.append({'active': slabs // 2, 'steps': steps, 'x': dom[0],
+                        'len': dom[1] - dom[0], 'y': -0.12, 'pad': {'t': 30},
+                        'currentvalue': {'prefix': f'{axis_k} = ', 'suffix': ' mm',
+                                         'font': {'size': 12}}})
+        fig.update_xaxes(title_text=f'{a} [mm]', row=1, col=col)
+        fig.update_yaxes(title_text=f'{b} [mm]', row=1, col=col, scaleanchor=f'x{col}',
+                         scaleratio=1)
+    fig.update_layout(sliders=sliders, template='plotly_white', showlegend=False,
+                      margin={'l': 50, 'r': 20, 't': 40, 'b': 140})
+    how = (f'Mean of {label} over {cell_m * 1000:.0f} mm cells in slabs 1/{slabs} of the '
+           f'workspace thick (empty cells blank); iso-index lines every {levels[2]:g} from '
+           f'{levels[0]:g} to {levels[1]:g}. The slider '
+           f'under each plane moves its slab.')
+    return fig, how
+
+
+def _min_max_buckets(values, buckets):
+    """Indices keeping the minimum and the maximum of ``values`` in each of ``buckets``."""
+    n = len(values)
+    if n <= 2 * buckets:
+        return np.arange(n)
+    edges = np.linspace(0, n, buckets + 1).astype(np.int64)
+    keep = [edges[:-1], np.minimum(edges[1:] - 1, n - 1)]
+    lo = np.minimum.reduceat(values, edges[:-1])
+    hi = np.maximum.reduceat(values, edges[:-1])
+    # The first index in each bucket holding its min / max.
+    owner = np.repeat(np.arange(buckets), np.diff(edges))
+    pos = np.arange(n)
+    for target in (lo, hi):
+        hit = values == target[owner]
+        first = np.full(buckets, n, np.int64)
+        np.minimum.at(first, owner[hit], pos[hit])
+        keep.append(first[first < n])
+    return np.unique(np.concatenate(keep))
+
+
+def below_spans(t_s, values, threshold, max_gap_s=0.1, max_spans=MAX_SPANS):
+    """
+    Return the time spans [s] where ``values`` is below ``threshold``, and the merge gap used.
+
+    A sample holds until the next (at most ``max_gap_s``), as time_below counts it. Spans
+    closer than the merge gap are merged, the gap growing until at most ``max_spans`` are
+    left (0 when none were merged).
+    """
+    if len(t_s) == 0:
+        return [], 0.0
+    below = values < threshold
+    t_end = np.append(np.minimum(t_s[1:], t_s[:-1] + max_gap_s), t_s[-1] + 1e-3)
+    d = np.diff(np.concatenate([[0], below.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
+    spans = [(float(t_s[a]), float(t_end[b])) for a, b in zip(starts, stops)]
+    gap = 0.0
+    while len(spans) > max_spans:
+        gap = max(gap * 2, 0.01)
+        merged = [spans[0]]
+        for a, b in spans[1:]:
+            if a - merged[-1][1] <= gap:
+                merged[-1] = (merged[-1][0], b)
+            else:
+                merged.append((a, b))
+        spans = merged
+    return spans, gap
+
+
+def replay_views(series, warning_index, threshold, figures: FigureSet):
+    """
+    Build the zoomable dexterity timeline and the 3-D hand paths, linked; return the markup.
+
+    ``series``: handle -> dict(t_s, p_ee_m, manipulability, warning). Hovering the timeline
+    moves each handle's cursor along its path to the sample at that time; zooming the
+    timeline draws the part of each path inside the time window thicker.
+    """
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+    handles = [h for h, s in series.items() if len(s['t_s'])]
+    if not handles:
+        return Markup('')
+    tl = make_subplots(rows=len(handles), cols=1, shared_xaxes=True, vertical_spacing=0.06,
+                       subplot_titles=[text(h) for h in handles])
+    shapes, notes = [], []
+    path_traces, link = [], []
+    colours = ('#1f77b4', '#ff7f0e', '#2ca02c', '#9467bd')
+    for row, h in enumerate(handles, start=1):
+        s = series[h]
+        t, w, m = s['t_s'], s['warning'], s['manipulability']
+        keep = _min_max_buckets(w, TIMELINE_BUCKETS)
+        tl.add_trace(go.Scatter(x=np.round(t[keep], 4), y=w[keep].astype(np.float32),
+                                mode='lines', line={'width': 1, 'color': colours[0]},
+                                name=text(f'{h}: {warning_index}'),
+                                legendgroup=text(warning_index), showlegend=(row == 1)),
+                     row=row, col=1)
+        if warning_index != 'manipulability':
+            tl.add_trace(go.Scatter(x=np.round(t[keep], 4), y=m[keep].astype(np.float32),
+                                    mode='lines', line={'width': 1, 'color': colours[2]},
+                                    name=text(f'{h}: manipulability (full J)'),
+                                    legendgroup='manipulability', showlegend=(row == 1)),
+                         row=row, col=1)
+        spans, gap = below_spans(t, w, threshold)
+        axis = '' if row == 1 else str(row)
+        for a, b in spans:
+            shapes.append({'type': 'rect', 'xref': f'x{axis}', 'yref': f'y{axis} domain',
+                           'x0': a, 'x1': b, 'y0': 0, 'y1': 1, 'fillcolor': '#d62728',
+                           'opacity': 0.18, 'line': {'width': 0}, 'layer': 'below'})
+        shapes.append({'type': 'line', 'xref': f'x{axis} domain', 'yref': f'y{axis}',
+                       'x0': 0, 'x1': 1, 'y0': threshold, 'y1': threshold,
+                       'line': {'color': '#d62728', 'dash': 'dash', 'width': 1}})
+        tl.update_yaxes(range=[0, 1], title_text=text(h), row=row, col=1)
+        note = (f'{h}: {len(t):,} samples drawn as {len(keep):,} (the minimum and maximum '
+                f'of {warning_index} in each of {TIMELINE_BUCKETS:,} time buckets, so no dip '
+                f'is lost); {len(spans)} shaded spans')
+        notes.append(note + (f' (spans closer than {gap * 1000:.0f} ms merged)' if gap else ''))
+        step = max(1, int(np.ceil(len(t) / PATH_POINTS)))
+        sel = np.arange(0, len(t), step)
+        p = np.round(s['p_ee_m'][sel] * 1000.0, 2)
+        k0 = len(path_traces)
+        path_traces.append(go.Scatter3d(
+            x=p[:, 0], y=p[:, 1], z=p[:, 2], mode='lines', name=text(f'{h} path'),
+            line={'width': 3, 'color': w[sel].astype(np.float32), 'colorscale': 'Viridis',
+                  'cmin': 0, 'cmax': 1,
+                  'colorbar': {'title': {'text': text(warning_index)}, 'len': 0.6}
+                  if k0 == 0 else None},
+            customdata=np.column_stack([t[sel], w[sel]]).astype(np.float32),
+            hovertemplate=(f'{text(h)}: t %{{customdata[0]:.3f}} s<br>x %{{x:.1f}}, '
+                           f'y %{{y:.1f}}, z %{{z:.1f}} mm<br>{text(warning_index)} '
+                           '%{customdata[1]:.3f}<extra></extra>')))
+        path_traces.append(go.Scatter3d(
+            x=[], y=[], z=[], mode='lines', name=text(f'{h}: time window'),
+            line={'width': 9, 'color': colours[1 + row % 3]}, hoverinfo='skip'))
+        path_traces.append(go.Scatter3d(
+            x=[float(p[0, 0])], y=[float(p[0, 1])], z=[float(p[0, 2])],
+            mode='markers', name=text(f'{h}: cursor'),
+            marker={'size': 7, 'color': '#d62728', 'symbol': 'diamond'}, hoverinfo='skip'))
+        link.append({'t': np.round(t[sel], 4).tolist(), 'x': p[:, 0].tolist(),
+                     'y': p[:, 1].tolist(), 'z': p[:, 2].tolist(), 'window': k0 + 1,
+                     'cursor': k0 + 2})
+        notes[-1] += f'; path drawn every {step} samples ({len(sel):,} points)'
+    tl.update_layout(shapes=shapes, template='plotly_white', hovermode='x',
+                     height=240 * len(handles) + 80, margin={'l': 60, 'r': 20, 't': 40, 'b': 40},
+                     legend={'orientation': 'h', 'y': 1.04 + 0.02 * len(handles),
+                             'x': 1, 'xanchor': 'right'})
+    tl.update_xaxes(title_text='time [s]', row=len(handles), col=1)
+    paths = go.Figure(path_traces, _layout_3d('hand (EE) paths; the cursor follows the '
+                                              'timeline'))
+    path_id = f'{figures.prefix}-paths'
+    link_js = (
+        'var L = ' + json.dumps(link).replace('<', '\\u003c') + '; '
+        'var P = ' + json.dumps(path_id) + '; '
+        'function near(ts, t) { var lo = 0, hi = ts.length - 1; '
+        '  while (lo < hi) { var mid = (lo + hi) >> 1; if (ts[mid] < t) { lo = mid + 1; } '
+        '  else { hi = mid; } } return lo; } '
+        'gd.on("plotly_hover", function (ev) { var t = ev.points[0].x; '
+        '  var xs = [], ys = [], zs = [], ids = []; '
+        '  L.forEach(function (h) { var k = near(h.t, t); xs.push([h.x[k]]); '
+        '    ys.push([h.y[k]]); zs.push([h.z[k]]); ids.push(h.cursor); }); '
+        '  Plotly.restyle(P, {x: xs, y: ys, z: zs}, ids); }); '
+        'gd.on("plotly_relayout", function (ev) { '
+        '  var a = ev["xaxis.range[0]"], b = ev["xaxis.range[1]"]; '
+        '  var xs = [], ys = [], zs = [], ids = []; '
+        '  L.forEach(function (h) { var i = 0, j = 0; '
+        '    if (a !== undefined) { i = near(h.t, a); j = near(h.t, b) + 1; } '
+        '    xs.push(h.x.slice(i, j)); ys.push(h.y.slice(i, j)); zs.push(h.z.slice(i, j)); '
+        '    ids.push(h.window); }); '
+        '  Plotly.restyle(P, {x: xs, y: ys, z: zs}, ids); });')
+    # The paths first (the timeline's script links to them once both exist).
+    out = [figures.figure(paths, 600, div_id=path_id),
+           Markup('<p class="note">Drag on the timeline to zoom into a time window (double '
+                  'click: all of it); hover to move the cursors on the paths. Red: '
+                  f'{escape(warning_index)} below {threshold:g}.</p>'),
+           figures.figure(tl, tl.layout.height, after_js=link_js,
+                          div_id=f'{figures.prefix}-timeline')]
+    out.append(Markup('<p class="note">How the data were reduced for the page: '
+                      + '; '.join(escape(n) for n in notes) + '. Full data: samples.npz.</p>'))
+    return Markup(''.join(out))
