@@ -259,6 +259,12 @@ class PageVisit:
         data = self.browser.call('Page.captureScreenshot', params, self.session, 60)['data']
         return base64.b64decode(data)
 
+    def mouse_move(self, x, y):
+        """Move the mouse to (x, y) in viewport pixels, as a user's pointer does."""
+        for dx in (-3, 0):
+            self.browser.call('Input.dispatchMouseEvent',
+                              {'type': 'mouseMoved', 'x': x + dx, 'y': y}, self.session)
+
     def close(self):
         """Close the tab."""
         self.browser.call('Target.closeTarget', {'targetId': self.target})

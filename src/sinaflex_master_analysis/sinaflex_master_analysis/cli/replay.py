@@ -50,6 +50,8 @@ def register(sub):
     rp.add_argument('--warning-index', default='translational', choices=INDEX_CHOICES)
     rp.add_argument('--warning-threshold', type=float, default=0.10)
     rp.add_argument('--no-figures', action='store_true')
+    rp.add_argument('--no-interactive', action='store_true',
+                    help='report.html without the interactive (plotly) views')
     rp.set_defaults(func=run)
 
 
@@ -62,7 +64,8 @@ def options_from_args(args):
         geometry=args.geometry, start_s=args.start, end_s=args.end,
         pairing_policy=args.pairing_policy, max_skew_s=args.max_skew,
         warning_index=args.warning_index, warning_threshold=args.warning_threshold,
-        figures=not args.no_figures, write_bag=args.write_bag, base_frame=args.base_frame)
+        figures=not args.no_figures, write_bag=args.write_bag, base_frame=args.base_frame,
+        interactive=not args.no_interactive)
 
 
 def run(args, out):
@@ -163,10 +166,9 @@ def replay_bag(bag, out_dir, options=None, out=None):
             hr.recorded_comparison = compare_recorded(
                 models[h], hr, collector.kinematics[kin_topics[h]],
                 collector.kinematics_schema[kin_topics[h]])
-    cloud = None
+    clouds = {}
     for h, hr in results.items():
-        cov, reachable = coverage(models[h], hr.p_ee_m)
-        cloud = reachable if cloud is None else cloud
+        cov, clouds[h] = coverage(models[h], hr.p_ee_m)
         summary_handles[h] = {
             'motor_topic': motor[h], 'encoder_topic': encoder[h],
             'paired_samples': int(len(hr.t_ns)),
@@ -196,7 +198,7 @@ def replay_bag(bag, out_dir, options=None, out=None):
         'recorded_comparison': {h: hr.recorded_comparison for h, hr in results.items()
                                 if hr.recorded_comparison},
         'damage': None,
-        '_cloud': cloud,
+        '_clouds': clouds,
     }
     if damage:
         summary['damage'] = {**damage[0], 'ranges': damage,
@@ -209,7 +211,7 @@ def replay_bag(bag, out_dir, options=None, out=None):
     summary['elapsed_s'] = time.perf_counter() - t_start
     write_report(out_dir, summary, results, opts.warning_index, opts.warning_threshold,
                  figures=opts.figures, before_summary=lambda: csv.finish(len(handles)),
-                 t_start=t_start)
+                 t_start=t_start, interactive=opts.interactive)
     if out is not None:
         _print_summary(out, summary, counts, out_dir, opts.warning_threshold)
     return summary

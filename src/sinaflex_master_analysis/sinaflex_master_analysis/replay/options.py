@@ -93,6 +93,7 @@ class ReplayOptions:
     base_frame: str = DEFAULT_BASE_FRAME
     progress: bool = True
     max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES
+    interactive: bool = True                  # report.html with the plotly views
 
     def checked(self):
         """Return a copy with every value checked and topics resolved (OptionsError)."""
@@ -132,4 +133,4 @@ class ReplayOptions:
         return ReplayOptions(handles, topics['motor'], topics['encoder'], self.geometry,
                              start, end, self.pairing_policy, skew, self.warning_index,
                              threshold, bool(self.figures), self.write_bag, frame,
-                             bool(self.progress), self.max_chunk_bytes)
+                             bool(self.progress), self.max_chunk_bytes, bool(self.interactive))

@@ -86,7 +86,7 @@ class FigureSet:
 
 
 def _layout_3d(title):
-    axis = {'showbackground': True, 'backgroundcolor': '#f4f4f8'}
+    axis = {'showbackground': True, 'backgroundcolor': '#eceef5'}
     return {'title': {'text': text(title), 'font': {'size': 14}},
             'margin': {'l': 0, 'r': 0, 't': 40, 'b': 0},
             'scene': {'xaxis': {'title': {'text': 'x [mm]'}, **axis},
@@ -387,13 +387,13 @@ def replay_views(series, warning_index, threshold, figures: FigureSet):
         keep = _min_max_buckets(w, TIMELINE_BUCKETS)
         tl.add_trace(go.Scatter(x=np.round(t[keep], 4), y=w[keep].astype(np.float32),
                                 mode='lines', line={'width': 1, 'color': colours[0]},
-                                name=text(f'{h}: {warning_index}'),
+                                name=text(warning_index),
                                 legendgroup=text(warning_index), showlegend=(row == 1)),
                      row=row, col=1)
         if warning_index != 'manipulability':
             tl.add_trace(go.Scatter(x=np.round(t[keep], 4), y=m[keep].astype(np.float32),
                                     mode='lines', line={'width': 1, 'color': colours[2]},
-                                    name=text(f'{h}: manipulability (full J)'),
+                                    name='manipulability (full J)',
                                     legendgroup='manipulability', showlegend=(row == 1)),
                          row=row, col=1)
         spans, gap = below_spans(t, w, threshold)
@@ -455,10 +455,11 @@ def replay_views(series, warning_index, threshold, figures: FigureSet):
         '    ys.push([h.y[k]]); zs.push([h.z[k]]); ids.push(h.cursor); }); '
         '  Plotly.restyle(P, {x: xs, y: ys, z: zs}, ids); }); '
         'gd.on("plotly_relayout", function (ev) { '
-        '  var a = ev["xaxis.range[0]"], b = ev["xaxis.range[1]"]; '
+        '  var r = ev["xaxis.range"] || [ev["xaxis.range[0]"], ev["xaxis.range[1]"]]; '
+        '  if (r[0] === undefined && !ev["xaxis.autorange"]) { return; } '
         '  var xs = [], ys = [], zs = [], ids = []; '
         '  L.forEach(function (h) { var i = 0, j = 0; '
-        '    if (a !== undefined) { i = near(h.t, a); j = near(h.t, b) + 1; } '
+        '    if (r[0] !== undefined) { i = near(h.t, +r[0]); j = near(h.t, +r[1]) + 1; } '
         '    xs.push(h.x.slice(i, j)); ys.push(h.y.slice(i, j)); zs.push(h.z.slice(i, j)); '
         '    ids.push(h.window); }); '
         '  Plotly.restyle(P, {x: xs, y: ys, z: zs}, ids); });')

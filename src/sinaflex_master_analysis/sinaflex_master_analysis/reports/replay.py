@@ -1,14 +1,13 @@
 """The replay report: summary.json, samples.csv/npz, figures, report.html, optional MCAP."""
 
-import html
 import os
 
 import numpy as np
 
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 
-from sinaflex_master_analysis.reports.html import (img, page, table, write_json_atomic, write_npz,
-                                                   write_text_atomic)
+from sinaflex_master_analysis.reports.html import (escape, img, page, table, write_json_atomic,
+                                                   write_npz, write_text_atomic)
 from sinaflex_master_analysis.workspace.sweep import grid_positions, index_statistics, make_grid
 
 VOXEL_M = 0.02
@@ -132,11 +131,46 @@ def write_samples_npz(out_dir, handles):
     write_npz(os.path.join(out_dir, 'samples.npz'), compressed=False, **arrays)
 
 
+def interactive_views(handles, warning_index, threshold, prefix='rp'):
+    """
+    Build the replay's interactive views; return (FigureSet, [(heading, markup)]).
+
+    The dexterity timeline (zoomable, the spans below the threshold shaded) and the hand
+    paths in 3-D, linked: the cursor on each path follows the time under the mouse.
+    """
+    from sinaflex_master_analysis.reports import interactive
+    figs = interactive.FigureSet(prefix)
+    live = {h: hr for h, hr in handles.items() if len(hr.t_ns)}
+    if not live:
+        return figs, []
+    t0 = min(int(hr.t_ns[0]) for hr in live.values())
+    series = {h: {'t_s': (hr.t_ns - t0) / 1e9, 'p_ee_m': hr.p_ee_m,
+                  'manipulability': hr.indices['manipulability'],
+                  'warning': hr.indices[warning_index]} for h, hr in live.items()}
+    body = interactive.replay_views(series, warning_index, threshold, figs)
+    return figs, [('Interactive: dexterity over time and the hand paths', body)]
+
+
+def _clouds(summary, handles):
+    """Each handle's reachable positions: ``_clouds`` (handle -> array) or one ``_cloud``."""
+    clouds = summary.pop('_clouds', None)
+    cloud = summary.pop('_cloud', None)
+    if clouds is None and cloud is not None:
+        clouds = {h: cloud for h in handles}
+    return clouds
+
+
 def write_report(out_dir, summary, handles, warning_index, threshold, figures=True,
-                 before_summary=None, t_start=None):
-    """Figures and report.html; then ``before_summary()`` (the CSV writer); summary.json
-    last."""
+                 before_summary=None, t_start=None, interactive=True):
+    """
+    Write the figures and report.html; then ``before_summary()`` (the CSV writer); then
+    summary.json, last.
+
+    ``summary['_clouds']``: handle -> its reachable positions [m] (the coverage figure's grey
+    cells; removed from the summary).
+    """
     pngs = {}
+    clouds = _clouds(summary, handles)
     if figures and any(len(hr.t_ns) for hr in handles.values()):
         # matplotlib: half a second of start-up, only for figures.
         from sinaflex_master_analysis.reports import plots
@@ -145,18 +179,19 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
             {h: ((hr.t_ns - t0) / 1e9, hr.indices['manipulability'], hr.indices[warning_index])
              for h, hr in handles.items()},
             warning_index, threshold, os.path.join(out_dir, 'timeline.png'))
-        cloud = summary.get('_cloud')
         pngs['paths.png'] = plots.replay_paths(
-            {h: hr.p_ee_m for h, hr in handles.items()}, cloud,
+            {h: hr.p_ee_m for h, hr in handles.items()}, clouds,
             os.path.join(out_dir, 'paths.png'))
         pngs['coverage.png'] = plots.replay_coverage(
-            cloud, {h: hr.p_ee_m for h, hr in handles.items()}, VOXEL_M,
+            clouds, {h: hr.p_ee_m for h, hr in handles.items()}, VOXEL_M,
             os.path.join(out_dir, 'coverage.png'))
         pngs['histograms.png'] = plots.replay_histograms(
             {h: hr.indices for h, hr in handles.items()}, os.path.join(out_dir,
                                                                        'histograms.png'))
-    summary.pop('_cloud', None)
-    write_text_atomic(os.path.join(out_dir, 'report.html'), render_html(summary, pngs))
+    figs, views = (interactive_views(handles, warning_index, threshold) if interactive
+                   else (None, []))
+    write_text_atomic(os.path.join(out_dir, 'report.html'),
+                      render_html(summary, pngs, views, figs.head() if figs else ''))
     if before_summary is not None:
         before_summary()
     if t_start is not None:
@@ -165,8 +200,8 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
     write_json_atomic(os.path.join(out_dir, 'summary.json'), summary)
 
 
-def render_html(s, pngs):
-    """The replay page."""
+def render_html(s, pngs, views=(), head=''):
+    """Build the replay page: tables, interactive ``views``, images as data URIs."""
     rows = []
     for h, d in s['handles'].items():
         m = d['manipulability'] or {}
@@ -178,11 +213,11 @@ def render_html(s, pngs):
                      ', '.join(f'{k} {v}' for k, v in d['rejected'].items()) or 'none'))
     topics = [(t, n) for t, n in s['messages_read_per_topic'].items()]
     sections = [
-        ('Bag', f"<p>{html.escape(str(s['bag']))}: {s['duration_s']:.2f} s, "
+        ('Bag', f"<p>{escape(s['bag'])}: {s['duration_s']:.2f} s, "
                 f"{sum(s['messages_read_per_topic'].values()):,} messages read; replay "
                 f"{s['elapsed_s']:.2f} s.</p>"
          + (f"<p class='bad'>Damaged at byte {s['damage']['offset']:,} "
-            f"({html.escape(s['damage']['reason'])}); everything before it was read "
+            f"({escape(s['damage']['reason'])}); everything before it was read "
             f"({s['damage']['messages_recovered']:,} messages).</p>" if s.get('damage')
             else '')
          + table(('topic', 'messages'), topics)),
@@ -198,10 +233,11 @@ def render_html(s, pngs):
                 for h, c in s['recorded_comparison'].items()]
         sections.append(('Recorded vs recomputed kinematics', table(
             ('handle', 'recorded', 'matched', 'max |difference|', 'same numbers'), crow)))
+    sections.extend(views)
     for name, title in (('timeline.png', 'Manipulability over time (warnings shaded)'),
                         ('paths.png', 'Hand paths over the workspace'),
                         ('coverage.png', 'Workspace coverage'),
                         ('histograms.png', 'Histograms')):
         if name in pngs:
             sections.append((title, img(pngs[name], title)))
-    return page('Sinaflex master console: session replay', sections)
+    return page('Sinaflex master console: session replay', sections, head)

@@ -1,0 +1,214 @@
+"""
+The reports in a real headless browser (Debian's chromium over the DevTools protocol).
+
+Each report page must load without a console error and without a single network request,
+every interactive figure must draw (its screenshot is not blank, the 3-D scenes included:
+their WebGL panes show), the linked views must follow each other, and the file must stay
+within the size target. Chromium is installed with apt-get when missing and the tests run as
+root (as CI does); elsewhere they skip, saying why. ``SINAFLEX_REQUIRE_BROWSER=1`` turns the
+skip into a failure; ``SINAFLEX_SCREENSHOT_DIR=DIR`` keeps a screenshot of each page there.
+"""
+
+import io
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+import headless_browser as hb  # noqa: E402
+
+from sinaflex_master_analysis.cli import main  # noqa: E402
+from sinaflex_master_analysis.reports.interactive import PAGE_BUDGET_BYTES  # noqa: E402
+
+HOSTILE = '<b>x</b><img src=x onerror="console.error(1)">'
+FIGURES_DRAWN = 'document.body && document.body.dataset.figures'
+
+
+@pytest.fixture(scope='module')
+def browser():
+    exe = hb.find_chromium()
+    notes = []
+    if exe is None:
+        exe = hb.install_chromium(notes.append)
+    if exe is None:
+        reason = ('no headless browser: chromium is not installed and could not be installed '
+                  f'({"; ".join(notes)}); install Debian\'s chromium to run these tests')
+        if os.environ.get('SINAFLEX_REQUIRE_BROWSER') == '1':
+            pytest.fail(reason)
+        print(f'\nSKIPPED: {reason}', file=sys.stderr)
+        pytest.skip(reason)
+    b = hb.Browser(exe)
+    yield b
+    b.close()
+
+
+@pytest.fixture(scope='module')
+def reports(tmp_path_factory):
+    """The default sweep (its size is the one that matters) and a short replay."""
+    base = tmp_path_factory.mktemp('reports')
+    out = io.StringIO()
+    assert main(['sweep', '--out', str(base / 'workspace')], out=out) == 0
+    bag = str(base / 'session.mcap')
+    assert main(['synthetic-bag', bag, '--seconds', '6', '--rate-hz', '200'], out=out) == 0
+    assert main(['replay', bag, '--out', str(base / 'replay')], out=out) == 0
+    return {'workspace': base / 'workspace' / 'report.html',
+            'replay': base / 'replay' / 'report.html'}
+
+
+FIGURE_BOXES = """Array.from(document.querySelectorAll('.sx-figure')).map(function (d) {
+  var r = d.getBoundingClientRect();
+  return {id: d.id, x: r.left + window.scrollX, y: r.top + window.scrollY, w: r.width,
+          h: r.height, drawn: !!d._fullLayout, webgl: d.querySelectorAll('canvas').length,
+          traces: (d.data || []).length};
+})"""
+
+
+def _check_page(browser, path, expected_figures, name):
+    size = path.stat().st_size
+    assert size <= PAGE_BUDGET_BYTES, f'{name}: {size:,} bytes'
+    visit = browser.open(path.as_uri(), wait_for=FIGURES_DRAWN, timeout=150)
+    try:
+        assert visit.evaluate('document.body.dataset.figures') == 'rendered'
+        assert visit.console_errors() == []
+        assert visit.network_requests() == []
+        boxes = visit.evaluate(FIGURE_BOXES)
+        assert [b['id'] for b in boxes] == expected_figures
+        shots = {}
+        for b in boxes:
+            assert b['drawn'] and b['traces'] > 0 and b['w'] > 500 and b['h'] > 300, b
+            png = visit.screenshot((b['x'], b['y'], b['w'], b['h']))
+            shots[b['id']] = png
+            # A figure of lines on white inks ~5 % of its box; its axes alone under 1 %.
+            assert hb.ink_fraction(png) > 0.02, f"{b['id']} is blank"
+            assert hb.distinct_colours(png) > 40, f"{b['id']} has almost no colours"
+            if b['webgl']:
+                # The scene's middle: the WebGL panes and points, not the legend or the
+                # colour bar (plain SVG, drawn even when WebGL fails).
+                from PIL import Image
+                img = Image.open(io.BytesIO(png))
+                w, h = img.size
+                mid = io.BytesIO()
+                img.crop((int(w * 0.3), int(h * 0.3), int(w * 0.7), int(h * 0.7))).save(
+                    mid, 'PNG')
+                assert hb.ink_fraction(mid.getvalue(), tolerance=6) > 0.3, \
+                    f"{b['id']}: the 3-D scene did not draw"
+        keep = os.environ.get('SINAFLEX_SCREENSHOT_DIR')
+        if keep:
+            os.makedirs(keep, exist_ok=True)
+            for fid, png in shots.items():
+                with open(os.path.join(keep, f'{name}-{fid}.png'), 'wb') as f:
+                    f.write(png)
+        print(f'\n{name}: {size / 1e6:.2f} MB, load event {visit.load_s:.2f} s, every figure '
+              f'drawn {visit.ready_s:.2f} s after navigation', file=sys.stderr)
+        return visit
+    except BaseException:
+        visit.close()
+        raise
+
+
+def test_workspace_report_in_a_browser(browser, reports):
+    visit = _check_page(browser, reports['workspace'], ['ws-1', 'ws-2'], 'workspace')
+    try:
+        # The colour menu: each index recolours every cloud; the iso-plane sliders: one slab
+        # visible per plane whichever step is chosen.
+        menu = visit.evaluate("""(function () {
+          var gd = document.getElementById('ws-1'), out = [];
+          var buttons = gd.layout.updatemenus[0].buttons;
+          return buttons.reduce(function (p, b) {
+            return p.then(function () { return Plotly.restyle(gd, b.args[0], b.args[1]); })
+              .then(function () {
+                out.push([b.label, gd.data[0].marker.colorbar.title.text,
+                          gd.data[1].marker.color[7] === b.args[0]['marker.color'][1][7]]);
+              });
+          }, Promise.resolve()).then(function () { return out; });
+        })()""")
+        assert [a for a, _, _ in menu] == ['translational', 'manipulability', 'rotational']
+        assert all(a == b and same for a, b, same in menu), menu
+        visible = visit.evaluate("""(function () {
+          var gd = document.getElementById('ws-2'), s = gd.layout.sliders;
+          var steps = s.map(function (sl) { return sl.steps[1]; });
+          return steps.reduce(function (p, st) {
+            return p.then(function () { return Plotly.restyle(gd, st.args[0], st.args[1]); });
+          }, Promise.resolve()).then(function () {
+            return gd.data.map(function (t) { return t.visible === true; }); });
+        })()""")
+        per = len(visible) // 3
+        for k in range(3):
+            assert visible[k * per:(k + 1) * per] == [i == 1 for i in range(per)]
+        assert visit.console_errors() == []
+    finally:
+        visit.close()
+
+
+def test_replay_report_in_a_browser_with_linked_views(browser, reports):
+    visit = _check_page(browser, reports['replay'], ['rp-paths', 'rp-timeline'], 'replay')
+    try:
+        samples = np.load(reports['replay'].parent / 'samples.npz')
+        t0 = min(samples['left_t_ns'][0], samples['right_t_ns'][0])
+        # Hover near 3 s: each handle's cursor goes to its first path sample at or after the
+        # time under the mouse (the timeline's sample nearest 3 s).
+        x, y = visit.evaluate("""(function () {
+          var tl = document.getElementById('rp-timeline');
+          window.sxHovered = null;
+          tl.on('plotly_hover', function (ev) { window.sxHovered = ev.points[0].x; });
+          tl.scrollIntoView();
+          var r = tl.getBoundingClientRect(), fl = tl._fullLayout;
+          return [r.left + fl._size.l + fl.xaxis.l2p(3.0),
+                  r.top + fl._size.t + fl.yaxis._offset - fl._size.t + fl.yaxis._length / 2];
+        })()""")
+        visit.mouse_move(x, y)
+        deadline = time.monotonic() + 10
+        while visit.evaluate('window.sxHovered') is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        hovered, got = visit.evaluate("""[window.sxHovered,
+          document.getElementById('rp-paths').data
+            .filter(function (t) { return /cursor/.test(t.name); })
+            .map(function (t) { return [t.x[0], t.y[0], t.z[0]]; })]""")
+        assert hovered == pytest.approx(3.0, abs=0.01) and len(got) == 2
+        for h, xyz in zip(('left', 'right'), got):
+            t = (samples[f'{h}_t_ns'] - t0) / 1e9
+            step = int(np.ceil(len(t) / 6000))
+            sel = np.arange(0, len(t), step)
+            k = sel[np.searchsorted(np.round(t[sel], 4), hovered)]
+            assert xyz == pytest.approx(samples[f'{h}_p_ee_m'][k] * 1000, abs=0.01)
+        # Zoom the timeline to 1..2 s: the window traces hold the path inside it.
+        lengths = visit.evaluate("""(function () {
+          var tl = document.getElementById('rp-timeline');
+          return Plotly.relayout(tl, {'xaxis.range': [1.0, 2.0]}).then(function () {
+            var p = document.getElementById('rp-paths');
+            return p.data.filter(function (t) { return /time window/.test(t.name); })
+                         .map(function (t) { return t.x.length; }); });
+        })()""")
+        assert len(lengths) == 2 and all(n > 10 for n in lengths)
+        assert visit.console_errors() == []
+    finally:
+        visit.close()
+
+
+def test_hostile_names_stay_text_in_the_browser(browser, tmp_path):
+    from sinaflex_master_analysis.reports.replay import render_html
+    s = {'bag': HOSTILE, 'duration_s': 1.0, 'elapsed_s': 0.1,
+         'messages_read_per_topic': {HOSTILE: 3},
+         'damage': {'offset': 1, 'reason': HOSTILE, 'messages_recovered': 3},
+         'warning': {'index': 'translational', 'threshold': 0.1},
+         'handles': {HOSTILE: {'paired_samples': 1, 'manipulability': {'mean': 0.1},
+                               'translational': {'mean': 0.2, 'min': 0.1},
+                               'time_below_warning_s': 0.0, 'coverage': {'fraction': 0.1},
+                               'rejected': {HOSTILE: 1}}}}
+    path = tmp_path / 'hostile.html'
+    path.write_text(render_html(s, {}), encoding='utf-8')
+    visit = browser.open(path.as_uri())
+    try:
+        found = json.loads(visit.evaluate(
+            "JSON.stringify([document.querySelectorAll('b, img').length, "
+            "document.body.innerText.split(" + json.dumps(HOSTILE) + ").length - 1])"))
+        assert found[0] == 0                 # no element came from a name
+        assert found[1] >= 4                 # every name shown as the text it is
+        assert visit.console_errors() == [] and visit.network_requests() == []
+    finally:
+        visit.close()
