@@ -3,6 +3,7 @@
 import io
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -36,7 +37,8 @@ def test_sweep_writes_every_output(tmp_path):
     for fig in ('fig3_workspace.png', 'fig4_index_cloud.png', 'fig5_iso_planes.png',
                 'histogram.png'):
         assert (out / fig).stat().st_size > 1000
-    assert html.count('src="data:image/png;base64,') == 5    # self-contained
+    # self-contained (plotly.js, embedded too, holds one such URI of its own)
+    assert len(re.findall(r'<img alt="[^"<>]*" src="data:image/png;base64,', html)) == 5
     assert 'Paper vs this sweep' in html and 'length unit' in html
     assert '<link' not in html and 'src="http' not in html
 

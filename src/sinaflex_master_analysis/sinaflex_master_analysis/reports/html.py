@@ -131,17 +131,18 @@ STYLE = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#22
          '.sx-figure{width:100%;margin:.4em 0 1.2em 0}')
 
 
-def page(title: str, sections, head: str = '') -> str:
+def page(title: str, sections, head: str = '', tail: str = '') -> str:
     """
     Build a complete, self-contained HTML page from (heading, html) sections.
 
     Headings are escaped; a body is embedded as it is (the caller built it from escaped
-    parts). ``head`` is markup for the page's <head> (the plotting library, once).
+    parts). ``head`` and ``tail``: markup for the end of <head> and of <body> (the plotting
+    library, once).
     """
     parts = [f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
              f'<title>{escape(title)}</title><style>{STYLE}</style>{head}</head><body>'
              f'<h1>{escape(title)}</h1>']
     for heading, body in sections:
         parts.append(f'<h2>{escape(heading)}</h2>\n{body}')
-    parts.append('</body></html>')
+    parts.append(f'{tail}</body></html>')
     return '\n'.join(parts)

@@ -1,8 +1,8 @@
 """
 Interactive figures of the reports (plotly), embedded in self-contained pages.
 
-A page that has figures carries plotly.js once, inline in its <head> (no CDN: the page works
-offline); every figure is a <div> and a short script that draws it. Large data sets are
+A page that has figures carries plotly.js once, inline at its end (no CDN: the page works
+offline); every figure is a <div> and a short script that queues its drawing. Large data sets are
 reduced before they are embedded (one grid point per voxel, min/max per time bucket) and each
 figure says how: a page stays within ``PAGE_BUDGET_BYTES``. Strings that reach a figure (names,
 titles, hover text) are escaped: plotly renders a subset of HTML in its text.
@@ -24,24 +24,35 @@ INDEX_NAMES = ('translational', 'manipulability', 'rotational')
 JOINT_NAMES = ('theta1', 'theta2', 'theta3', 'yaw', 'pitch', 'roll')
 CONFIG = {'displaylogo': False, 'responsive': True, 'scrollZoom': True}
 
-# Counts the figures still drawing; when none is left the page says so on <body> (for a
-# reader's script or a test: data-figures="rendered", or "failed").
-_RUNTIME_JS = """
-window.sxPending = 0;
-window.sxTimes = {};
+# The figures' scripts queue their drawing; plotly.js comes at the end of the page (the
+# tables paint before 4.8 MB of JavaScript are parsed), then the queue is drawn one figure per
+# task, so the page stays responsive. When every figure is drawn <body> says so
+# (data-figures="rendered", or "failed"): for a reader's script, and for the tests.
+_QUEUE_JS = """
+window.sxQueue = []; window.sxTimes = {};
 window.sxDraw = function (id, fig, config, after) {
-  var t0 = performance.now();
-  window.sxPending += 1;
-  Plotly.newPlot(id, fig.data, fig.layout, config).then(function (gd) {
-    window.sxTimes[id] = Math.round(performance.now() - t0);
-    if (after) { after(gd); }
-    window.sxPending -= 1;
-    if (window.sxPending === 0) { document.body.dataset.figures = 'rendered'; }
-  }, function (err) {
-    document.body.dataset.figures = 'failed';
-    console.error('figure ' + id + ' failed: ' + err);
-  });
+  window.sxQueue.push([id, fig, config, after]);
 };
+"""
+_DRAIN_JS = """
+(function () {
+  var queue = window.sxQueue, left = queue.length;
+  function done(ok, id, err) {
+    if (!ok) { document.body.dataset.figures = 'failed';
+               console.error('figure ' + id + ' failed: ' + err); return; }
+    left -= 1; if (left === 0) { document.body.dataset.figures = 'rendered'; }
+  }
+  function next() {
+    var item = queue.shift(); if (!item) { return; }
+    var t0 = performance.now();
+    Plotly.newPlot(item[0], item[1].data, item[1].layout, item[2]).then(function (gd) {
+      window.sxTimes[item[0]] = Math.round(performance.now() - t0);
+      if (item[3]) { item[3](gd); }
+      done(true); setTimeout(next, 0);
+    }, function (err) { done(false, item[0], err); });
+  }
+  if (left === 0) { document.body.dataset.figures = 'rendered'; } else { setTimeout(next, 0); }
+})();
 """
 
 
@@ -58,11 +69,17 @@ class FigureSet:
         self.count = 0
 
     def head(self) -> Markup:
-        """Return the <head> markup: plotly.js inline and the drawing helper, or nothing."""
+        """Return the <head> markup (the drawing queue), or nothing without figures."""
+        if not self.count:
+            return Markup('')
+        return Markup('<script>' + _QUEUE_JS + '</script>')
+
+    def tail(self) -> Markup:
+        """Return the end-of-page markup: plotly.js inline, then the queued figures drawn."""
         if not self.count:
             return Markup('')
         from plotly.offline import get_plotlyjs
-        return Markup('<script>' + get_plotlyjs() + '</script><script>' + _RUNTIME_JS
+        return Markup('<script>' + get_plotlyjs() + '</script><script>' + _DRAIN_JS
                       + '</script>')
 
     def figure(self, fig, height_px=560, after_js=None, div_id=None) -> Markup:
@@ -473,3 +490,90 @@ def replay_views(series, warning_index, threshold, figures: FigureSet):
     out.append(Markup('<p class="note">How the data were reduced for the page: '
                       + '; '.join(escape(n) for n in notes) + '. Full data: samples.npz.</p>'))
     return Markup(''.join(out))
+
+
+def _hover_lines(pairs):
+    """One hover text from (label, value) pairs, every part escaped."""
+    def fmt(v):
+        if isinstance(v, float):
+            return f'{v:.6g}'
+        return str(v)
+    return '<br>'.join(f'{text(k)}: {text(fmt(v))}' for k, v in pairs)
+
+
+def pareto_view(record, paper, max_pairs=3):
+    """
+    Build the Pareto front of an optimisation: every candidate, each pair of objectives.
+
+    ``record``: optimization.json's content; ``paper``: the paper's objective values. Hovering
+    a candidate shows its number, parameters, objectives and feasibility; the front is drawn
+    in blue and joined, the default design (a star) and the paper's values (a ring) are
+    marked. Returns (figure, note).
+    """
+    import itertools
+
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+    names = list(record['objectives_all'] if len(record['objectives']) < 2
+                 else record['objectives'])
+    pairs = list(itertools.combinations(names, 2))[:max_pairs]
+    params = list(record['space']['parameters'])
+    front = set(record.get('pareto') or [])
+    ok = [e for e in record['evaluations'] if e.get('error') is None and e.get('objectives')]
+    groups = {
+        'infeasible': ([e for e in ok if not e['feasible']],
+                       {'size': 6, 'color': '#e08080', 'symbol': 'x'}),
+        'feasible': ([e for e in ok if e['feasible'] and e['number'] not in front],
+                     {'size': 6, 'color': '#9a9a9a'}),
+        'Pareto front': ([e for e in ok if e['number'] in front],
+                         {'size': 9, 'color': '#1f77b4', 'line': {'width': 1,
+                                                                  'color': '#0b3d66'}}),
+    }
+
+    def hover(e, label):
+        return _hover_lines([('design', label), ('#', e.get('number', '-'))]
+                            + [(p, e['parameters'].get(
+                                p, record.get('default_parameters', {}).get(p)))
+                               for p in params]
+                            + [(k, e['objectives'][k]) for k in names]
+                            + [('feasible', 'yes' if e['feasible'] else 'no')])
+    fig = make_subplots(rows=1, cols=len(pairs), horizontal_spacing=0.08)
+    for col, (a, b) in enumerate(pairs, start=1):
+        for label, (members, marker) in groups.items():
+            if label == 'Pareto front':
+                members = sorted(members, key=lambda e: e['objectives'][a])
+            fig.add_trace(go.Scatter(
+                x=[e['objectives'][a] for e in members],
+                y=[e['objectives'][b] for e in members],
+                mode='markers+lines' if label == 'Pareto front' and len(pairs) == 1
+                else 'markers', marker=marker, line={'width': 1, 'dash': 'dot'},
+                name=text(label), legendgroup=label, showlegend=(col == 1),
+                hovertext=[hover(e, label) for e in members], hoverinfo='text'),
+                row=1, col=col)
+        d = record.get('default')
+        if d and d.get('error') is None and d.get('objectives'):
+            fig.add_trace(go.Scatter(
+                x=[d['objectives'][a]], y=[d['objectives'][b]], mode='markers',
+                marker={'size': 18, 'color': '#e6a000', 'symbol': 'star',
+                        'line': {'width': 1, 'color': '#7a5500'}},
+                name='default design', legendgroup='default', showlegend=(col == 1),
+                hovertext=[hover(d, 'default design')], hoverinfo='text'), row=1, col=col)
+        if a in paper and b in paper:
+            fig.add_trace(go.Scatter(
+                x=[paper[a]], y=[paper[b]], mode='markers',
+                marker={'size': 14, 'color': 'rgba(0,0,0,0)', 'symbol': 'circle',
+                        'line': {'width': 2.5, 'color': 'black'}},
+                name="paper's design (its reported values)", legendgroup='paper',
+                showlegend=(col == 1),
+                hovertext=[_hover_lines([('design', "the paper's (reported values)")]
+                                        + [(k, paper[k]) for k in names if k in paper])],
+                hoverinfo='text'), row=1, col=col)
+        fig.update_xaxes(title_text=text(a), row=1, col=col)
+        fig.update_yaxes(title_text=text(b), row=1, col=col)
+    fig.update_layout(template='plotly_white', hovermode='closest',
+                      margin={'l': 60, 'r': 20, 't': 30, 'b': 50},
+                      legend={'orientation': 'h', 'y': 1.12, 'x': 0})
+    note = (f'{len(ok):,} evaluated candidates ({len(front)} on the front), every one drawn; '
+            'hover a point for its parameters and objectives; drag to zoom, double click to '
+            'reset; click a legend entry to hide a group.')
+    return fig, note

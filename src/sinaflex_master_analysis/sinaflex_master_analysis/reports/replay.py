@@ -191,7 +191,8 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
     figs, views = (interactive_views(handles, warning_index, threshold) if interactive
                    else (None, []))
     write_text_atomic(os.path.join(out_dir, 'report.html'),
-                      render_html(summary, pngs, views, figs.head() if figs else ''))
+                      render_html(summary, pngs, views, figs.head() if figs else '',
+                                  figs.tail() if figs else ''))
     if before_summary is not None:
         before_summary()
     if t_start is not None:
@@ -200,7 +201,7 @@ def write_report(out_dir, summary, handles, warning_index, threshold, figures=Tr
     write_json_atomic(os.path.join(out_dir, 'summary.json'), summary)
 
 
-def render_html(s, pngs, views=(), head=''):
+def render_html(s, pngs, views=(), head='', tail=''):
     """Build the replay page: tables, interactive ``views``, images as data URIs."""
     rows = []
     for h, d in s['handles'].items():
@@ -240,4 +241,4 @@ def render_html(s, pngs, views=(), head=''):
                         ('histograms.png', 'Histograms')):
         if name in pngs:
             sections.append((title, img(pngs[name], title)))
-    return page('Sinaflex master console: session replay', sections, head)
+    return page('Sinaflex master console: session replay', sections, head, tail)

@@ -188,7 +188,8 @@ def write_report(out_dir, model, grid, result, index, readings, by_unit, t_start
         figs, views = interactive_views(result, index, label, model.name)
         step('interactive views')
     write_text_atomic(os.path.join(out_dir, 'report.html'),
-                      render_html(summary, figures, views, figs.head() if figs else ''))
+                      render_html(summary, figures, views, figs.head() if figs else '',
+                                  figs.tail() if figs else ''))
     step('report.html')
     summary['elapsed_s']['total'] = time.perf_counter() - t_start
     write_json_atomic(os.path.join(out_dir, 'summary.json'), summary)
@@ -196,7 +197,7 @@ def write_report(out_dir, model, grid, result, index, readings, by_unit, t_start
     return summary
 
 
-def render_html(s, figures, views=(), head=''):
+def render_html(s, figures, views=(), head='', tail=''):
     """Build the report page: tables, interactive ``views``, images as data URIs."""
     ext = s['extent_mm']
     paper = s['paper']
@@ -270,7 +271,7 @@ def render_html(s, figures, views=(), head=''):
                                  f"{html.escape(str(s['geometry_source']))}</p><pre>"
                      + html.escape(yaml.safe_dump(s['geometry'], sort_keys=False))
                      + '</pre>'))
-    return page('Sinaflex master handle: workspace and dexterity', sections, head)
+    return page('Sinaflex master handle: workspace and dexterity', sections, head, tail)
 
 
 __all__ = ['reading_statistics', 'write_report', 'build_summary', 'PAPER', 'READINGS']
