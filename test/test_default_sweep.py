@@ -2,6 +2,7 @@
 
 import io
 import json
+import re
 
 import pytest
 
@@ -46,5 +47,5 @@ def test_the_full_jacobian_index_cannot_reach_the_papers_numbers(summary):
 def test_the_report_is_complete(summary):
     s, out = summary
     html = (out / 'report.html').read_text()
-    assert html.count('data:image/png;base64,') == 5
+    assert len(re.findall(r'<img alt="[^"<>]*" src="data:image/png;base64,', html)) == 5
     assert 'Which reading reproduces the paper' in html

@@ -11,7 +11,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SRC = os.path.join(ROOT, 'src')
 # Python import name -> rosdep key.
 ROSDEP = {'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib',
-          'tqdm': 'python3-tqdm', 'scipy': 'python3-scipy', 'numba': 'python3-numba'}
+          'tqdm': 'python3-tqdm', 'scipy': 'python3-scipy', 'numba': 'python3-numba',
+          'plotly': 'python3-plotly'}
 # No rosdep key: pip only, so they must be pinned in requirements/requirements.txt.
 # lz4 and zstandard (chunk decompression) come with mcap.
 PIP_ONLY = {'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support', 'rosbags': 'rosbags',

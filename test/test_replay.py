@@ -3,6 +3,7 @@
 import io
 import json
 import os
+import re
 import shutil
 import sqlite3
 
@@ -151,7 +152,8 @@ def test_replay_outputs_and_recomputed_values(session, geometry, tmp_path):
     assert np.allclose(st.indices.manipulability, npz['left_manipulability'], rtol=1e-12)
     code, _ = run(['replay', path, '--out', str(tmp_path / 'fig')])
     html = (tmp_path / 'fig' / 'report.html').read_text()
-    assert code == 0 and html.count('data:image/png;base64,') == 4
+    assert code == 0
+    assert len(re.findall(r'<img alt="[^"<>]*" src="data:image/png;base64,', html)) == 4
     for fig in ('timeline.png', 'paths.png', 'coverage.png', 'histograms.png'):
         assert (tmp_path / 'fig' / fig).stat().st_size > 1000
     rows = (out / 'samples.csv').read_text().splitlines()

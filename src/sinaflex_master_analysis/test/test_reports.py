@@ -117,7 +117,7 @@ def test_voxel_representatives_keep_one_real_point_per_occupied_voxel(
     occupied = {tuple(c) for c in cells}                         # brute force, as sets
     chosen = [tuple(c) for c in cells[idx]]
     assert len(set(chosen)) == len(chosen) == len(occupied)
-    # The edge is the smallest of the search's steps that fits: one step smaller does not.
+    # The edge is within 8 % of the smallest that fits: 8 % smaller does not.
     finer = np.floor((p - p.min(axis=0)) / (edge / 1.08)).astype(np.int64)
     assert len({tuple(c) for c in finer}) > 5_000
     # Seeded: the same seed chooses the same points; another seed other points.
@@ -125,6 +125,11 @@ def test_voxel_representatives_keep_one_real_point_per_occupied_voxel(
     assert not np.array_equal(idx, interactive.voxel_representatives(p, 5_000, seed=2)[0])
     small = p[:100]
     assert np.array_equal(interactive.voxel_representatives(small, 5_000)[0], np.arange(100))
+    # Few distinct positions (as the RCM's): one point each, whatever their multiplicity.
+    repeated = np.repeat(p[:300], 50, axis=0)
+    idx, edge = interactive.voxel_representatives(repeated, budget=1_000)
+    assert edge == interactive.DISTINCT_EDGE_M and len(idx) == 300
+    assert len({tuple(r) for r in repeated[idx]}) == 300
 
 
 def test_min_max_buckets_keep_every_buckets_extremes(rng=np.random.default_rng(4)):

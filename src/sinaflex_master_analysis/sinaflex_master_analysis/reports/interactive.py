@@ -114,13 +114,18 @@ def _layout_3d(title):
             'template': 'plotly_white'}
 
 
-def voxel_representatives(points_m, budget=CLOUD_POINTS, seed=0):
+DISTINCT_EDGE_M = 1e-4        # voxels this small separate every distinct grid position
+
+
+def voxel_representatives(points_m, budget=CLOUD_POINTS, seed=0, step=1.08):
     """
     Choose one point per occupied voxel, with the voxel as small as the budget allows.
 
-    Returns (indices into ``points_m``, voxel edge [m]; 0 when every point fits). The
-    representative of a voxel is a point drawn at random (seeded) among those inside it: a
-    real grid point, whose joints and indices the figure can show.
+    Returns (indices into ``points_m``, voxel edge [m]): 0.0 when every point fits, the edge
+    within a factor ``step`` of the smallest that fits otherwise (a bisection), and
+    ``DISTINCT_EDGE_M`` when the distinct positions fit (e.g. the RCM, which depends on three
+    joints only). The representative of a voxel is a point drawn at random (seeded) among
+    those inside it: a real grid point, whose joints and indices the figure can show.
     """
     n = len(points_m)
     order = np.random.default_rng(seed).permutation(n)     # order[r]: the point of rank r
@@ -128,18 +133,36 @@ def voxel_representatives(points_m, budget=CLOUD_POINTS, seed=0):
         return np.sort(order), 0.0
     lo = points_m.min(axis=0)
     ext = np.maximum(points_m.max(axis=0) - lo, 1e-9)
-    # The edge that would give ``budget`` voxels if the box were full: the cloud fills only
-    # part of it, so start below that and grow.
-    edge = 0.5 * float(np.prod(ext) / budget) ** (1 / 3)
-    while True:
-        cell = np.floor((points_m - lo) / edge).astype(np.int64)
-        span = cell.max(axis=0) + 1
-        keys = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
-        ranked = np.sort(keys[order] * n + np.arange(n))    # by voxel, then by rank
-        first = np.flatnonzero(np.diff(ranked // n, prepend=-1))
-        if len(first) <= budget:
-            return np.sort(order[ranked[first] % n]), edge
-        edge *= 1.08
+    shifted = points_m - lo
+    ranks = np.arange(n)
+
+    def keys_of(edge):
+        span = np.floor(ext / edge).astype(np.int64) + 1
+        cell = (shifted * (1.0 / edge)).astype(np.int64)      # >= 0: truncation is floor
+        return (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+
+    def count(edge):
+        k = np.sort(keys_of(edge))
+        return int(np.count_nonzero(np.diff(k))) + 1
+
+    def choose(edge):
+        ranked = np.sort(keys_of(edge)[order] * n + ranks)   # by voxel, then by rank
+        return ranked[np.flatnonzero(np.diff(ranked // n, prepend=-1))] % n
+    if count(DISTINCT_EDGE_M) <= budget:
+        return np.sort(order[choose(DISTINCT_EDGE_M)]), DISTINCT_EDGE_M
+    # The edge that would give ``budget`` voxels if the box were full brackets the answer.
+    small = big = float(np.prod(ext) / budget) ** (1 / 3)
+    while count(big) > budget:
+        big *= 2
+    while count(small) <= budget:
+        small /= 2
+    while big / small > step:
+        mid = (big * small) ** 0.5
+        if count(mid) <= budget:
+            big = mid
+        else:
+            small = mid
+    return np.sort(order[choose(big)]), big
 
 
 def _nice_top(v):
@@ -226,7 +249,10 @@ def workspace_clouds(q, clouds, readings, title, paper_extent_mm=None,
                 x=bx, y=by, z=bz, mode='lines',
                 line={'color': '#d62728', 'width': 4, 'dash': 'dash'}, hoverinfo='skip',
                 name=text(f"paper's envelope {e[0]:g} x {e[1]:g} x {e[2]:g} mm (centred)")))
-        if edge:
+        if edge == DISTINCT_EDGE_M:
+            hows.append(f'{point_name}: {len(idx):,} of {len(p_m):,} grid points shown, one '
+                        f'per distinct position (chosen at random, seed {seed})')
+        elif edge:
             hows.append(f'{point_name}: {len(idx):,} of {len(p_m):,} grid points shown, one '
                         f'per occupied {edge * 1000:.1f} mm voxel (chosen at random, seed '
                         f'{seed})')
