@@ -46,17 +46,32 @@ def browser():
     b.close()
 
 
+SPACE = """\
+parameters:
+  links.upper_arm_length_m: [0.12, 0.26]
+  links.forearm_length_m: [0.10, 0.22]
+constraints:
+  min_envelope_mm: [400, 350, 400]
+objectives: [translational_gci, envelope_volume_m3]
+"""
+
+
 @pytest.fixture(scope='module')
 def reports(tmp_path_factory):
-    """The default sweep (its size is the one that matters) and a short replay."""
+    """The default sweep (its size is the one that matters), a short replay, an optimisation."""
     base = tmp_path_factory.mktemp('reports')
     out = io.StringIO()
+    (base / 'space.yaml').write_text(SPACE)
+    assert main(['optimize', '--space', str(base / 'space.yaml'), '--budget', '8',
+                 '--batch-size', '4', '--workers', '1', '--grid', '3', '5', '5', '4', '4',
+                 '--out', str(base / 'optimize')], out=out) == 0
     assert main(['sweep', '--out', str(base / 'workspace')], out=out) == 0
     bag = str(base / 'session.mcap')
     assert main(['synthetic-bag', bag, '--seconds', '6', '--rate-hz', '200'], out=out) == 0
     assert main(['replay', bag, '--out', str(base / 'replay')], out=out) == 0
     return {'workspace': base / 'workspace' / 'report.html',
-            'replay': base / 'replay' / 'report.html'}
+            'replay': base / 'replay' / 'report.html',
+            'optimize': base / 'optimize' / 'report.html'}
 
 
 FIGURE_BOXES = """Array.from(document.querySelectorAll('.sx-figure')).map(function (d) {
@@ -185,6 +200,50 @@ def test_replay_report_in_a_browser_with_linked_views(browser, reports):
                          .map(function (t) { return t.x.length; }); });
         })()""")
         assert len(lengths) == 2 and all(n > 10 for n in lengths)
+        assert visit.console_errors() == []
+    finally:
+        visit.close()
+
+
+def test_optimize_report_in_a_browser(browser, reports):
+    visit = _check_page(browser, reports['optimize'], ['opt-1'], 'optimize')
+    try:
+        record = json.loads((reports['optimize'].parent / 'optimization.json').read_text())
+        traces = visit.evaluate("""document.getElementById('opt-1').data.map(function (t) {
+            return [t.name, t.hovertext || []]; })""")
+        names = [n for n, _ in traces]
+        assert 'Pareto front' in names and 'default design' in names
+        assert any(n.startswith("paper") for n in names)
+        # Every candidate's hover names its parameters with the values in the record.
+        by_number = {e['number']: e for e in record['evaluations']}
+        seen = 0
+        for _, texts in traces:
+            for t in texts:
+                if '#: ' not in t or '#: -' in t:
+                    continue
+                number = int(t.split('#: ')[1].split('<br>')[0])
+                for key, value in by_number[number]['parameters'].items():
+                    assert f'{key}: {value:.6g}' in t
+                seen += 1
+        ok = [e for e in record['evaluations'] if e['error'] is None]
+        assert seen == len(ok)
+        # A real pointer over the default design shows its hover label.
+        x, y = visit.evaluate("""(function () {
+          var gd = document.getElementById('opt-1'); gd.scrollIntoView();
+          var t = gd._fullData.filter(function (t) { return t.name === 'default design'; })[0];
+          var xa = gd._fullLayout[t.xaxis.replace('x', 'xaxis')];
+          var ya = gd._fullLayout[t.yaxis.replace('y', 'yaxis')];
+          var r = gd.getBoundingClientRect();
+          return [r.left + xa._offset + xa.l2p(t.x[0]), r.top + ya._offset + ya.l2p(t.y[0])];
+        })()""")
+        visit.mouse_move(x, y)
+        deadline = time.monotonic() + 10
+        label = ''
+        while 'default design' not in label and time.monotonic() < deadline:
+            time.sleep(0.1)
+            label = visit.evaluate("Array.from(document.querySelectorAll('.hovertext'))"
+                                   ".map(function (e) { return e.textContent; }).join('|')")
+        assert 'default design' in label
         assert visit.console_errors() == []
     finally:
         visit.close()

@@ -73,6 +73,8 @@ def register(sub):
                     help='continue the run recorded in --out (nothing is evaluated twice)')
     add_cluster_options(op)
     op.add_argument('--out', default='reports/optimize', metavar='DIR')
+    op.add_argument('--no-interactive', action='store_true',
+                    help='report.html without the interactive (plotly) view')
     op.set_defaults(func=run, include_roll=0, force=False)
 
 
@@ -151,7 +153,7 @@ def run(args, out):
                   reused_from_previous_run=len(evaluations) - run_info['evaluated'],
                   pareto=pareto_numbers(evaluations, objectives),
                   best=best_numbers(evaluations, objectives))
-    write_report(out_dir, record)
+    write_report(out_dir, record, interactive=not args.no_interactive)
     write_state(out_dir, record)
     out.write(summary_text(record, out_dir))
     return 0

@@ -7,8 +7,8 @@ import os
 import numpy as np
 
 from sinaflex_master_analysis.reports import plots
-from sinaflex_master_analysis.reports.html import (img, page, table, write_json_atomic,
-                                                   write_text_atomic)
+from sinaflex_master_analysis.reports.html import (Markup, escape, img, page, table,
+                                                   write_json_atomic, write_text_atomic)
 from sinaflex_master_analysis.workspace.optimize import OBJECTIVES, PAPER
 
 plt = plots.plt
@@ -97,8 +97,13 @@ def design_rows(record, limit=12):
     return chosen
 
 
-def write_report(out_dir, record):
-    """report.html with the Pareto front, the convergence and the best designs' parameters."""
+def write_report(out_dir, record, interactive=True):
+    """
+    Write report.html: the Pareto front, the convergence and the best designs' parameters.
+
+    ``interactive``: with the plotly view of the front (each candidate's parameters on
+    hover, the default and the paper's design marked) above the static figures.
+    """
     params = list(record['space']['parameters'])
     names = record['objectives_all']
     figures = {
@@ -125,10 +130,19 @@ def write_report(out_dir, record):
            f'workers {", ".join(record["workers"])}')
     objectives = ''.join(f'<li>{html.escape(k)}: {html.escape(OBJECTIVES[k])}</li>'
                          for k in names)
+    views, head, tail = [], '', ''
+    if interactive and any(e['error'] is None for e in record['evaluations']):
+        from sinaflex_master_analysis.reports import interactive as views_of
+        figs = views_of.FigureSet('opt')
+        fig, note = views_of.pareto_view(record, PAPER)
+        views.append(('Interactive: the Pareto front', figs.figure(fig, 480) + Markup(
+            f'<p class="note">{escape(note)}</p>')))
+        head, tail = figs.head(), figs.tail()
     write_text_atomic(os.path.join(out_dir, 'report.html'), page('Design optimisation', [
         ('Run', f'<p>{html.escape(run)}</p><ul>{objectives}</ul>'),
+        *views,
         ('Pareto front', img(figures['pareto.png'], 'Pareto front')),
         ('Best designs beside the default and the paper', table(header, rows)),
         ('Convergence', img(figures['convergence.png'], 'convergence')),
         ('Space and constraints', f'<pre>{html.escape(repr(record["space"]))}</pre>'),
-    ]))
+    ], head, tail))
