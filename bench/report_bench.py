@@ -21,6 +21,7 @@ import os
 import statistics
 import sys
 import tempfile
+import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, '..', 'test'))
@@ -36,6 +37,24 @@ SECTION_OF_FIGURES = """(function () {
   var last = figs[Math.min(figs.length, %d) - 1].getBoundingClientRect();
   return [0, top - 8, document.documentElement.clientWidth,
           last.bottom + window.scrollY - top + 16];
+})()"""
+
+
+# Before the replay's screenshot: zoom the timeline around its first shaded span and hover
+# its middle, so the picture shows the linked views at work.
+SHOW_LINKING = """(function () {
+  var tl = document.getElementById('rp-timeline');
+  if (!tl) { return null; }
+  var spans = (tl.layout.shapes || []).filter(function (s) { return s.type === 'rect'; });
+  if (!spans.length) { return null; }
+  var a = spans[0].x0 - 2, b = spans[0].x1 + 2, mid = (spans[0].x0 + spans[0].x1) / 2;
+  return Plotly.relayout(tl, {'xaxis.range': [a, b]}).then(function () {
+    var ax = tl._fullLayout[(spans[0].xref || 'x').replace('x', 'xaxis')];
+    var ya = tl._fullLayout[ax._id.replace('x', 'yaxis')];
+    var r = tl.getBoundingClientRect();
+    return [r.left + ax._offset + ax.l2p(mid) + window.scrollX,
+            r.top + ya._offset + ya._length / 2 + window.scrollY];
+  });
 })()"""
 
 
@@ -81,7 +100,14 @@ def main(argv=None):
                     errors = visit.console_errors()
                     requests = visit.network_requests()
                     if run == 0 and args.screenshots:
+                        at = visit.evaluate(SHOW_LINKING)
                         clip = visit.evaluate(SECTION_OF_FIGURES % args.figures_in_screenshot)
+                        if at:
+                            # The pointer moves in viewport pixels: scroll the spot into view.
+                            visit.evaluate(f'window.scrollTo(0, {at[1] - 400})')
+                            scroll = visit.evaluate('window.scrollY')
+                            visit.mouse_move(at[0], at[1] - scroll)
+                            time.sleep(1.0)
                         os.makedirs(args.screenshots, exist_ok=True)
                         shot = os.path.join(args.screenshots, f'report-{name}.png')
                         with open(shot, 'wb') as f:
