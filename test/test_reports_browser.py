@@ -58,7 +58,7 @@ objectives: [translational_gci, envelope_volume_m3]
 
 @pytest.fixture(scope='module')
 def reports(tmp_path_factory):
-    """The default sweep (its size is the one that matters), a short replay, an optimisation."""
+    """Write the default sweep (its size matters), a short replay and an optimisation."""
     base = tmp_path_factory.mktemp('reports')
     out = io.StringIO()
     (base / 'space.yaml').write_text(SPACE)

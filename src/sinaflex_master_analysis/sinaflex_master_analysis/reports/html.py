@@ -1,4 +1,5 @@
-"""Report writing shared by the sweep and the replay: atomic JSON, NPZ and self-contained HTML.
+"""
+Report writing shared by the sweep and the replay: atomic JSON, NPZ and self-contained HTML.
 
 A report directory is complete only when its ``summary.json`` exists: it is written last and
 atomically (temporary file, then rename), so an interrupted run never leaves a summary that

@@ -57,7 +57,7 @@ _DRAIN_JS = """
 
 
 def text(value) -> str:
-    """Escape a string for plotly's text (it renders <b>, <i>, <a> ...; entities decode)."""
+    """Escape a string for plotly's text, which renders <b>, <i>, <a> (entities decode)."""
     return html.escape(str(value), quote=False)
 
 
@@ -359,7 +359,7 @@ def iso_planes(p_m, values, label, slabs=12, cell_m=0.012, levels=(0.1, 0.9, 0.1
 
 
 def _min_max_buckets(values, buckets):
-    """Indices keeping the minimum and the maximum of ``values`` in each of ``buckets``."""
+    """Return the indices keeping the minimum and maximum of ``values`` in each bucket."""
     n = len(values)
     if n <= 2 * buckets:
         return np.arange(n)

@@ -140,9 +140,12 @@ def study_plot(values, rows, key, path):
 
 
 def replay_timeline(series, index_name, threshold, path):
-    """Per handle: the full-J manipulability and the warning index over time, with the time
-    the warning index spends below the threshold shaded. ``series``: handle -> (t [s],
-    manipulability, warning index)."""
+    """
+    Draw, per handle, the full-J manipulability and the warning index over time.
+
+    The time the warning index spends below the threshold is shaded. ``series``: handle ->
+    (t [s], manipulability, warning index).
+    """
     fig, axes = plt.subplots(len(series), 1, figsize=(11, 2.8 * len(series)), sharex=True,
                              squeeze=False)
     for ax, (handle, (t, manip, v)) in zip(axes[:, 0], series.items()):
@@ -207,9 +210,12 @@ def replay_histograms(indices, path):
 
 
 def occupied_cells(points_m, i, j, cell_m):
-    """Lower corners [m] of the distinct (cell_m x cell_m) cells the points occupy in the
-    plane of coordinates i, j (one 1-D unique over integer keys: a 2-D ``np.unique(axis=0)``
-    of a million points takes ~0.4 s)."""
+    """
+    Return the lower corners [m] of the distinct cells the points occupy in the (i, j) plane.
+
+    Cells are cell_m x cell_m; one 1-D unique over integer keys (a 2-D ``np.unique(axis=0)``
+    of a million points takes ~0.4 s).
+    """
     ij = np.floor(points_m[:, [i, j]] / cell_m).astype(np.int64)
     lo = ij.min(axis=0)
     ij -= lo

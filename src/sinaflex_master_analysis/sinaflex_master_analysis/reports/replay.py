@@ -14,8 +14,11 @@ VOXEL_M = 0.02
 
 
 def time_below(t_ns, values, threshold, max_gap_s=0.1):
-    """Seconds spent with ``values`` below ``threshold`` (each sample holds until the next,
-    gaps longer than max_gap_s count as max_gap_s)."""
+    """
+    Return the seconds spent with ``values`` below ``threshold``.
+
+    Each sample holds until the next; gaps longer than max_gap_s count as max_gap_s.
+    """
     if len(t_ns) < 2:
         return 0.0
     dt = np.minimum(np.diff(t_ns) / 1e9, max_gap_s)
@@ -64,9 +67,12 @@ CSV_ROW_FORMAT = '%.6f' + ',%.9g' * 14 + ',%d'    # t_s to 1 us; full precision:
 
 
 class SamplesCsv:
-    """samples.csv from one part per handle, each formatted by a forked process
-    (:func:`write_csv_part`) while the parent writes the NPZ, the figures and the report;
-    ``finish()`` waits and assembles the parts under one header."""
+    """
+    Write samples.csv from one part per handle, each formatted by a forked process.
+
+    :func:`write_csv_part` runs while the parent writes the NPZ, the figures and the report;
+    ``finish()`` waits and assembles the parts under one header.
+    """
 
     def __init__(self, out_dir):
         self.path = os.path.join(out_dir, 'samples.csv')
@@ -90,8 +96,11 @@ class SamplesCsv:
         self._procs.append(proc)
 
     def finish(self, parts):
-        """Wait for the writers; concatenate parts 0..parts-1 (those written) under the
-        header; remove them."""
+        """
+        Wait for the writers; concatenate the parts under the header; remove them.
+
+        Parts 0..parts-1 are taken, those that were written.
+        """
         import shutil
         for proc in self._procs:
             proc.join()
@@ -110,8 +119,12 @@ class SamplesCsv:
 
 
 def write_csv_part(path, handle, hr, block=4096):
-    """One handle's rows of samples.csv. Formatting floats is the slowest part of a long
-    replay (~0.2 us a value at 9 digits, 0.4 at 17): one ``%`` per block of rows."""
+    """
+    Write one handle's rows of samples.csv.
+
+    Formatting floats is the slowest part of a long replay (~0.2 us a value at 9 digits, 0.4
+    at 17): one ``%`` per block of rows.
+    """
     table_ = sample_table(hr)
     row = handle + ',' + CSV_ROW_FORMAT + '\n'
     with open(path, 'w', encoding='utf-8') as f:
@@ -163,8 +176,9 @@ def _clouds(summary, handles):
 def write_report(out_dir, summary, handles, warning_index, threshold, figures=True,
                  before_summary=None, t_start=None, interactive=True):
     """
-    Write the figures and report.html; then ``before_summary()`` (the CSV writer); then
-    summary.json, last.
+    Write the figures and report.html, then ``before_summary()``, then summary.json last.
+
+    ``before_summary`` is the CSV writer's finish.
 
     ``summary['_clouds']``: handle -> its reachable positions [m] (the coverage figure's grey
     cells; removed from the summary).

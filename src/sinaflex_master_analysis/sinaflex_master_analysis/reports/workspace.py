@@ -33,7 +33,8 @@ UNIT_LENGTHS = (('m', 1.0), ('cm', 0.01), ('mm', 0.001))
 
 
 def reading_statistics(model, grid, characteristic_length_m, sweep_readings=None):
-    """Statistics of every reading over the valid grid, and of the full-J index per unit.
+    """
+    Return statistics of every reading over the valid grid, and of the full-J index per unit.
 
     Every valid (theta2, theta3) pair appears with the same multiplicity (n_theta1 x n_roll),
     so statistics over the distinct (theta2, theta3, yaw, pitch) entries equal those over the
@@ -64,7 +65,7 @@ def reading_statistics(model, grid, characteristic_length_m, sweep_readings=None
 
 
 def matching_reading(readings):
-    """The reading whose statistics come closest to the paper's (GCI, range, fraction)."""
+    """Return the reading whose statistics come closest to the paper's numbers."""
     def distance(s):
         return (abs(s['gci'] - PAPER['gci']) / 0.02
                 + abs(s['max'] - 0.9) / 0.1 + max(0.0, 0.5 - s['fraction_above_0_44']) / 0.05)
@@ -72,7 +73,7 @@ def matching_reading(readings):
 
 
 def build_summary(model, grid, result, index, readings, by_unit, elapsed):
-    """The summary.json content."""
+    """Return the summary.json content."""
     stats = index_statistics(result.readings[index])
     env = envelope(result.p_ee_m)
     g = model.geometry
