@@ -12,6 +12,7 @@ skip into a failure; ``SINAFLEX_SCREENSHOT_DIR=DIR`` keeps a screenshot of each 
 import io
 import json
 import os
+import subprocess
 import sys
 import time
 
@@ -21,7 +22,6 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 import headless_browser as hb  # noqa: E402
 
-from sinaflex_master_analysis.cli import main  # noqa: E402
 from sinaflex_master_analysis.reports.interactive import PAGE_BUDGET_BYTES  # noqa: E402
 
 HOSTILE = '<b>x</b><img src=x onerror="console.error(1)">'
@@ -56,19 +56,25 @@ objectives: [translational_gci, envelope_volume_m3]
 """
 
 
+def _cli(*argv):
+    """Run sinaflex-workspace in its own process, as a user does; assert it succeeded."""
+    r = subprocess.run([sys.executable, '-c', 'import sys; from sinaflex_master_analysis.cli '
+                        'import main; sys.exit(main())', *argv], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
 @pytest.fixture(scope='module')
 def reports(tmp_path_factory):
     """Write the default sweep (its size matters), a short replay and an optimisation."""
     base = tmp_path_factory.mktemp('reports')
-    out = io.StringIO()
-    (base / 'space.yaml').write_text(SPACE)
-    assert main(['optimize', '--space', str(base / 'space.yaml'), '--budget', '8',
-                 '--batch-size', '4', '--workers', '1', '--grid', '3', '5', '5', '4', '4',
-                 '--out', str(base / 'optimize')], out=out) == 0
-    assert main(['sweep', '--out', str(base / 'workspace')], out=out) == 0
+    _cli('sweep', '--out', str(base / 'workspace'))
     bag = str(base / 'session.mcap')
-    assert main(['synthetic-bag', bag, '--seconds', '6', '--rate-hz', '200'], out=out) == 0
-    assert main(['replay', bag, '--out', str(base / 'replay')], out=out) == 0
+    _cli('synthetic-bag', bag, '--seconds', '6', '--rate-hz', '200')
+    _cli('replay', bag, '--out', str(base / 'replay'))
+    (base / 'space.yaml').write_text(SPACE)
+    _cli('optimize', '--space', str(base / 'space.yaml'), '--budget', '8', '--batch-size', '4',
+         '--workers', '1', '--grid', '3', '5', '5', '4', '4', '--out', str(base / 'optimize'))
     return {'workspace': base / 'workspace' / 'report.html',
             'replay': base / 'replay' / 'report.html',
             'optimize': base / 'optimize' / 'report.html'}

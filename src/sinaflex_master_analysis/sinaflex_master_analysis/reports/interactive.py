@@ -603,3 +603,95 @@ def pareto_view(record, paper, max_pairs=3):
             'hover a point for its parameters and objectives; drag to zoom, double click to '
             'reset; click a legend entry to hide a group.')
     return fig, note
+
+
+def _session_index(out_dir, handle, index):
+    """Return one session's per-sample ``index`` of ``handle`` (samples.npz), or None."""
+    import os
+    try:
+        with np.load(os.path.join(out_dir, 'samples.npz')) as npz:
+            return np.asarray(npz[f'{handle}_{index}'], float)
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def fleet_views(rows, handles, index, threshold):
+    """
+    Build the fleet's interactive views: index distributions and sessions side by side.
+
+    ``rows``: the fleet's sessions (name, status, out_dir, summary). Returns [(figure, note,
+    after_js)]: box plots of ``index`` per session and handle (from each samples.npz: the
+    quartiles, whiskers at the 1st and 99th percentiles, the mean dashed), and every session
+    and handle placed by its time below the threshold and the workspace it visited; clicking
+    a session opens its own report.
+    """
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+    live = [r for r in rows if r.get('status') != 'error' and r.get('summary')]
+    box = make_subplots(rows=1, cols=len(handles), shared_yaxes=True,
+                        subplot_titles=[text(f'{h} handle') for h in handles])
+    for col, h in enumerate(handles, start=1):
+        names, stats = [], []
+        for r in live:
+            v = _session_index(r['out_dir'], h, index)
+            if v is None or not len(v):
+                continue
+            p = np.percentile(v, [1, 25, 50, 75, 99])
+            names.append(text(r['name']))
+            stats.append((p, float(v.mean()), len(v)))
+        if names:
+            box.add_trace(go.Box(
+                x=names, q1=[s[0][1] for s in stats], median=[s[0][2] for s in stats],
+                q3=[s[0][3] for s in stats], lowerfence=[s[0][0] for s in stats],
+                upperfence=[s[0][4] for s in stats], mean=[s[1] for s in stats],
+                boxmean=True, name=text(h),
+                marker={'color': ('#1f77b4', '#ff7f0e')[(col - 1) % 2]},
+                hovertemplate='%{x}<extra></extra>', showlegend=False), row=1, col=col)
+        box.add_hline(y=threshold, line={'color': '#d62728', 'dash': 'dash', 'width': 1},
+                      row=1, col=col)
+    box.update_yaxes(title_text=text(index), row=1, col=1)
+    box.update_layout(template='plotly_white', margin={'l': 60, 'r': 20, 't': 40, 'b': 90})
+    points = go.Figure()
+    links = []
+    for k, h in enumerate(handles):
+        xs, ys, texts, custom = [], [], [], []
+        for r in live:
+            d = r['summary']['handles'].get(h)
+            if not d or not d.get('paired_samples'):
+                continue
+            tr = d.get('translational') or {}
+            xs.append(d['time_below_warning_s'])
+            ys.append(100 * d['coverage']['fraction'])
+            texts.append(_hover_lines([
+                ('session', r['name']), ('status', r['status']), ('handle', h),
+                ('duration [s]', r['summary'].get('duration_s')),
+                ('paired samples', d['paired_samples']),
+                ('mean translational', tr.get('mean')),
+                ('time below warning [s]', d['time_below_warning_s']),
+                ('workspace visited [%]', 100 * d['coverage']['fraction'])]))
+            custom.append(len(links))
+            links.append(f"{r['name']}/report.html")
+        points.add_trace(go.Scatter(
+            x=xs, y=ys, mode='markers', name=text(f'{h} handle'), customdata=custom,
+            hovertext=texts, hoverinfo='text',
+            marker={'size': 12, 'symbol': ('circle', 'diamond')[k % 2],
+                    'line': {'width': 1, 'color': '#333'}}))
+    points.update_layout(template='plotly_white', hovermode='closest',
+                         xaxis={'title': {'text': text(f'time below {threshold:g} [s]')}},
+                         yaxis={'title': {'text': 'workspace visited [%]'}},
+                         margin={'l': 60, 'r': 20, 't': 30, 'b': 50})
+    # Relative links, encoded as URL parts (a session name is a folder name).
+    open_js = ('var links = ' + json.dumps([_url_path(u) for u in links]).replace('<', '\\u003c')
+               + '; gd.on("plotly_click", function (ev) { var k = ev.points[0].customdata; '
+               'if (k !== undefined) { window.location.href = links[k]; } });')
+    return [(box, f'{index} per session: boxes from the 25th to the 75th percentile, '
+                  'whiskers at the 1st and 99th, the mean dashed; hover for the numbers.', None),
+            (points, 'Each session and handle by its time below the warning threshold and '
+                     'the workspace it visited; hover for the numbers, click to open the '
+                     "session's report.", open_js)]
+
+
+def _url_path(path):
+    """Quote a relative path for a URL (each segment; the slashes kept)."""
+    from urllib.parse import quote
+    return '/'.join(quote(part) for part in path.split('/'))
