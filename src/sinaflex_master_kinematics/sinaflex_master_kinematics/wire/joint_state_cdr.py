@@ -12,7 +12,6 @@ import struct
 
 import numpy as np
 
-_STAMP = struct.Struct('<iI')
 # The encapsulation header of little-endian plain CDR (what rclpy and Fast DDS write).
 CDR_LE_HEADER = b'\x00\x01\x00\x00'
 # The buffer offset after the header and a builtin_interfaces/Time stamp.
@@ -111,16 +110,21 @@ class JointStateReader:
                 if buf[a:b] != ref:
                     break
             else:
-                sec, nsec = _STAMP.unpack_from(buf, 4)
-                return (sec, nsec, t[2]) + tuple(
-                    s.unpack_from(buf, o) if s else () for s, o in t[3])
+                # One unpack for the stamp and the three arrays (the bytes between skipped).
+                v = t[3].unpack_from(buf, 4)
+                i, j = t[4]
+                return v[0], v[1], t[2], v[2:i], v[i:j], v[j:]
         d = decode_joint_state(buf, self.max_names)
         names = tuple(d['name'])
         if d['little_endian']:
             content = [(a, b, bytes(buf[a:b])) for a, b in _merged(d['content'])]
-            arrays = tuple((struct.Struct(f'<{k}d') if k else None, o)
-                           for o, k in d['offsets'])
-            self._template = (len(buf), content, names, arrays)
+            fmt, o, ends = '<iI', 12, []
+            for offset, k in d['offsets']:
+                if k:
+                    fmt += f'{offset - o}x{k}d'
+                    o = offset + 8 * k
+                ends.append((ends[-1] if ends else 2) + k)
+            self._template = (len(buf), content, names, struct.Struct(fmt), ends[:2])
         else:
             self._template = None
         return (d['sec'], d['nanosec'], names, tuple(d['position'].tolist()),
