@@ -40,11 +40,6 @@ ALLOWED = {
 # Imports that break the rules today, each with the issue that removes it. The test fails when
 # one of them is gone (then delete its line) as well as when a new one appears.
 KNOWN_VIOLATIONS = {
-    ('sinaflex_master_analysis/bag/mcap_io.py', 'ROS:rclpy'),
-    ('sinaflex_master_analysis/replay/synthetic_session.py', 'ROS:std_msgs'),
-    ('sinaflex_master_analysis/replay/synthetic_session.py', 'kin.ros'),
-    ('sinaflex_master_analysis/replay/output_bag.py', 'ROS:std_msgs'),
-    ('sinaflex_master_analysis/replay/output_bag.py', 'kin.ros'),
 }
 
 

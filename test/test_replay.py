@@ -11,8 +11,11 @@ import numpy as np
 import pytest
 
 from bag_factory import T0_NS, write_session
-from sinaflex_master_analysis.bag.mcap_io import (McapScan, Rosbag2McapWriter, decode_joint_state,
-                                                  decode_joint_states_bulk, top_level_fields)
+from sinaflex_master_analysis.bag.cdr import FixedLayout
+from sinaflex_master_analysis.bag.joint_states import decode_joint_states_bulk, top_level_fields
+from sinaflex_master_analysis.bag.mcap_read import McapScan
+from sinaflex_master_analysis.bag.mcap_write import BagWriter
+from sinaflex_master_kinematics.wire.joint_state_cdr import decode_joint_state
 from sinaflex_master_analysis.cli import EXIT_DAMAGED, EXIT_INPUT, main
 from sinaflex_master_analysis.replay.pipeline import (gc_paused, pair_handle, read_bag,
                                                       run_per_handle)
@@ -62,7 +65,7 @@ def run(argv):
 def test_the_bag_has_the_rosbag2_layout(session):
     path, _ = session
     scan = McapScan(path, lambda *a: None).run()
-    assert scan.damage is None
+    assert scan.damage == []
     assert scan.header['profile'] == 'ros2'
     assert 'rosbag2' in scan.metadata and 'serialized_metadata' in scan.metadata['rosbag2']
     js = [s for s in scan.schemas.values() if s.name == 'sensor_msgs/msg/JointState'][0]
@@ -276,12 +279,12 @@ def test_written_mcap_reads_back_with_both_readers(session, tmp_path):
 def _merge(a, b, out):
     """A bag with the messages of a and b (as a session recorded with the node running)."""
     from mcap.reader import make_reader
-    w = Rosbag2McapWriter(out)
-    for src in (a, b):
-        with open(src, 'rb') as f:
-            for schema, channel, message in make_reader(f).iter_messages():
-                w.add(channel.topic, schema.name, message.data, message.log_time)
-    w.close()
+    with BagWriter(out, layout='file') as w:
+        for src in (a, b):
+            with open(src, 'rb') as f:
+                for schema, channel, message in make_reader(f).iter_messages():
+                    cid = w.add_topic(channel.topic, schema.name)
+                    w.write(cid, message.log_time, message.data)
 
 
 @pytest.mark.parametrize('fraction', [0.35, 0.6, 0.97])
@@ -312,7 +315,7 @@ def test_flipped_bytes_are_reported_as_damage(session, tmp_path):
     code, _ = run(['replay', str(bad), '--out', str(tmp_path / 'r'), '--no-figures'])
     assert code == EXIT_DAMAGED
     s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
-    assert 'CRC' in s['damage']['reason'] or 'decompress' in s['damage']['reason']
+    assert 'CRC' in s['damage']['reason'] or 'cannot be read' in s['damage']['reason']
 
 
 @pytest.mark.parametrize('content, message', [
@@ -338,11 +341,10 @@ def test_no_matching_topics_lists_what_is_there(session, tmp_path, capsys):
 
 
 def test_mismatched_schema_is_an_error(tmp_path, capsys):
-    from std_msgs.msg import String
     p = tmp_path / 'wrong.mcap'
-    w = Rosbag2McapWriter(str(p))
-    w.add('left/motor/joint_states', 'std_msgs/msg/String', String(data='x'), T0_NS)
-    w.close()
+    with BagWriter(str(p), layout='file') as w:
+        cid = w.add_topic('/left/motor/joint_states', 'std_msgs/msg/String')
+        w.write(cid, T0_NS, FixedLayout('std_msgs/msg/String', {'data': 'x'}).encode(1, {})[0])
     code, _ = run(['replay', str(p), '--out', str(tmp_path / 'r')])
     assert code == EXIT_INPUT
     assert 'carries std_msgs/msg/String, expected sensor_msgs/msg/JointState' in \
@@ -411,7 +413,7 @@ def test_topics_without_a_decodable_schema_are_listed_not_fatal(tmp_path, geomet
     # A service-event topic and a channel without a schema (schema id 0) beside the joints.
     from mcap.writer import Writer
 
-    from sinaflex_master_analysis.bag.mcap_io import message_definition
+    from sinaflex_master_analysis.bag.cdr import message_definition
     p = tmp_path / 'mixed.mcap'
     with open(p, 'wb') as f:
         w = Writer(f)
@@ -440,7 +442,7 @@ def test_topics_without_a_decodable_schema_are_listed_not_fatal(tmp_path, geomet
 
 def test_a_valid_but_empty_bag(tmp_path, capsys):
     p = tmp_path / 'empty.mcap'
-    Rosbag2McapWriter(str(p)).close()
+    BagWriter(str(p), layout='file').close()
     code, _ = run(['replay', str(p), '--out', str(tmp_path / 'r')])
     err = capsys.readouterr().err
     assert code == EXIT_INPUT and 'no messages on the expected topics' in err
@@ -514,15 +516,14 @@ def test_damage_inside_a_chunk_keeps_the_messages_before_it(batched):
     # A chunk whose 4th record runs past its end: the three messages before are handed over
     # (per chunk batch or one by one), then the damage is raised with the chunk's offset.
     import struct
-    from sinaflex_master_analysis.bag import mcap_io as bag_io
+    from sinaflex_master_analysis.bag import mcap_read as bag_io
     ch = bag_io.Channel(7, 1, 'left/motor/joint_states', 'cdr')
     got = []
     scan = McapScan('unused.mcap', lambda c, t, p: got.append((t, bytes(p))),
                     on_batch=(lambda c, chunk, ts, a, b: got.extend(
                         (t, chunk[i:j].tobytes()) for t, i, j in zip(ts, a, b)))
                     if batched else None)
-    scan.channels[7] = ch
-    scan._wanted_ids[7] = ch
+    scan._declare_channel(ch)
     records = b''
     for k in range(3):
         payload = bytes([k]) * (5 + k)
@@ -531,7 +532,7 @@ def test_damage_inside_a_chunk_keeps_the_messages_before_it(batched):
     records += bytes([bag_io.OP_MESSAGE]) + struct.pack('<Q', 10_000) + b'\x00' * 30
     with pytest.raises(bag_io._Broken) as broken:
         scan._chunk_records(records, 4321)
-    assert broken.value.offset == 4321 and 'past the end' in broken.value.reason
+    assert broken.value.start == 4321 and 'past the end' in broken.value.reason
     assert got == [(1000 + k, bytes([k]) * (5 + k)) for k in range(3)]
     assert scan.counts == {7: 3}
 

@@ -92,7 +92,7 @@ def replay_bag(bag, out_dir, options=None, out=None):
     ``out`` receives the human-readable lines (nothing when None). No process-global state
     is left changed.
     """
-    from sinaflex_master_analysis.bag.mcap_io import BagError
+    from sinaflex_master_analysis.bag.mcap_read import BagError
     from sinaflex_master_analysis.replay.pipeline import (ReplayError, compare_recorded,
                                                           compute_handle, gc_paused, pair_handle,
                                                           read_bag, run_per_handle)
@@ -206,8 +206,14 @@ def replay_bag(bag, out_dir, options=None, out=None):
     write_samples_npz(out_dir, results)
     if opts.write_bag:
         from sinaflex_master_analysis.replay.output_bag import write_output_bag
-        written = write_output_bag(opts.write_bag, results, models, opts, policy)
-        summary['output_bag'] = written
+        total_out = 3 * sum(len(hr.t_ns) for hr in results.values())
+        try:
+            with progress(total_out, 'write bag', opts.progress, unit='msg') as bar:
+                summary['output_bag'] = write_output_bag(opts.write_bag, results, models,
+                                                         opts.base_frame,
+                                                         progress=bar.update)
+        except OSError as exc:
+            raise InputError(f'--write-bag {opts.write_bag}: {exc.strerror or exc}') from None
     summary['elapsed_s'] = time.perf_counter() - t_start
     write_report(out_dir, summary, results, opts.warning_index, opts.warning_threshold,
                  figures=opts.figures, before_summary=lambda: csv.finish(len(handles)),

@@ -19,7 +19,6 @@ import tempfile
 from typing import Dict, List, Optional
 
 import numpy as np
-import yaml
 
 
 from sinaflex_master_kinematics.core.evaluation import evaluate
@@ -29,9 +28,12 @@ from sinaflex_master_kinematics.core.pairing import (HandlePairer, PairedSample,
                                                      validate_samples)
 
 from sinaflex_master_analysis.replay.options import bag_topic_key
-from sinaflex_master_analysis.bag.mcap_io import (JOINT_STATE, BagError, McapScan,
-                                                  decode_joint_state_rows,
-                                                  decode_joint_states_bulk, is_exact_joint_state)
+from sinaflex_master_analysis.bag.joint_states import (JOINT_STATE, JointStateBatch,
+                                                       decode_joint_state_rows,
+                                                       decode_joint_states_bulk,
+                                                       is_exact_joint_state)
+from sinaflex_master_analysis.bag.layout import resolve_bag
+from sinaflex_master_analysis.bag.mcap_read import MAX_CHUNK_BYTES, BagError, McapScan
 
 KINEMATICS_TYPE = 'sinaflex_master_msgs/msg/HandleKinematics'
 FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (bounded RAM)
@@ -101,33 +103,6 @@ class HandleReplay:
     rejected: Counter
     noted: Counter
     recorded_comparison: Optional[dict] = None
-
-
-def resolve_bag(path):
-    """(storage, [files], rosbag2 metadata or None) for an .mcap file, a rosbag2 folder
-    (metadata.yaml) or a .db3 file."""
-    if not os.path.exists(path):
-        raise BagError(f'{path}: no such file or directory')
-    if os.path.isdir(path):
-        meta_path = os.path.join(path, 'metadata.yaml')
-        if not os.path.exists(meta_path):
-            mcaps = sorted(f for f in os.listdir(path) if f.endswith('.mcap'))
-            if not mcaps:
-                raise BagError(f'{path}: a folder without metadata.yaml or .mcap files')
-            return 'mcap', [os.path.join(path, f) for f in mcaps], None
-        try:
-            meta = yaml.safe_load(open(meta_path))['rosbag2_bagfile_information']
-        except (yaml.YAMLError, KeyError, TypeError) as exc:
-            raise BagError(f'{meta_path}: not a rosbag2 metadata file ({exc})') from None
-        storage = meta.get('storage_identifier', 'mcap')
-        files = [os.path.join(path, f) for f in meta.get('relative_file_paths', [])]
-        missing = [f for f in files if not os.path.exists(f)]
-        if missing:
-            raise BagError(f'{path}: metadata.yaml lists missing file(s) {missing}')
-        return storage, files, meta
-    if path.endswith('.db3'):
-        return 'sqlite3', [path], None
-    return 'mcap', [path], None
 
 
 class _Collector:
@@ -261,7 +236,6 @@ def _library_decode(schema, payloads, times):
     """JointStates whose schema text is not the standard layout: the mcap-ros2 decoder."""
     from mcap.records import Schema as McapSchema
     from mcap_ros2.decoder import DecoderFactory
-    from sinaflex_master_analysis.bag.mcap_io import JointStateBatch
     decoder = DecoderFactory().decoder_for('cdr', McapSchema(
         id=schema.id, name=schema.name, encoding=schema.encoding, data=schema.data))
     n = len(payloads)
@@ -278,56 +252,65 @@ def _library_decode(schema, payloads, times):
     return JointStateBatch(np.asarray(times, np.int64), stamps, names, positions, malformed)
 
 
-def _read_sqlite(path, collector):
-    """A .db3 bag through rosbags (the same decode path: CDR payloads)."""
+def _read_sqlite(folder, collector):
+    """A sqlite3 rosbag2 folder through rosbags (every file it lists; the same decode path)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+    counts, topics = Counter(), {}
     try:
-        from rosbags.rosbag2 import Reader
-    except ImportError:
-        raise ReplayError('reading .db3 needs rosbags; or convert with `ros2 bag convert`')
-    folder = path if os.path.isdir(path) else os.path.dirname(path)
-    with Reader(folder) as reader:
-        counts = Counter()
-        for conn in reader.connections:
-            key = bag_topic_key(conn.topic)
-            if key in collector.wanted and conn.msgtype != JOINT_STATE:
-                raise ReplayError(f'topic {conn.topic} carries {conn.msgtype}, expected '
-                                  f'{JOINT_STATE}')
-            collector.schema_kind[key] = 'bulk'
-        for conn, t, raw in reader.messages():
-            counts[conn.topic] += 1
-            if bag_topic_key(conn.topic) in collector.wanted:
-                collector.on_message(conn, t, raw)
-        topics = {c.topic: c.msgtype for c in reader.connections}
+        with Reader(folder) as reader:
+            for conn in reader.connections:
+                key = bag_topic_key(conn.topic)
+                topics[conn.topic] = conn.msgtype
+                if key in collector.wanted:
+                    if conn.msgtype != JOINT_STATE:
+                        raise ReplayError(f'topic {conn.topic} carries {conn.msgtype}, '
+                                          f'expected {JOINT_STATE}')
+                    collector.schema_kind[key] = 'bulk'
+            for conn, t, raw in reader.messages():
+                counts[conn.topic] += 1
+                if bag_topic_key(conn.topic) in collector.wanted:
+                    collector.on_message(conn, t, raw)
+    except ReplayError:
+        raise
+    except ReaderError as exc:
+        raise BagError(f'{folder}: {exc}') from None
+    except Exception as exc:  # noqa: BLE001 - sqlite3.DatabaseError and kin: a damaged file
+        raise BagError(f'{folder}: the sqlite3 storage cannot be read ({exc})') from None
     return counts, topics
 
 
-def read_bag(path, wanted_topics, kinematics_topics, progress=None):
-    """Scan a bag; returns (collector, per-topic counts, {topic: type}, damage, files)."""
+def read_bag(path, wanted_topics, kinematics_topics, progress=None,
+             max_chunk_bytes=MAX_CHUNK_BYTES):
+    """
+    Scan every file of a bag for the wanted JointState topics (and recorded kinematics).
+
+    Returns (collector, messages per topic as written, {topic: type}, damage, files,
+    rosbag2 metadata or None); ``damage`` lists every damaged byte range of every file
+    (file, offset, end, reason, messages_lost), empty for an intact bag: a damaged file
+    does not stop the others.
+    """
     storage, files, meta = resolve_bag(path)
     collector = _Collector(wanted_topics, kinematics_topics)
+    damage = []
     if storage == 'sqlite3':
-        counts, topics = _read_sqlite(files[0], collector)
-        damage = None
-    elif storage != 'mcap':
-        raise ReplayError(f'{path}: storage {storage!r} is not supported (mcap or sqlite3)')
+        counts, topics = _read_sqlite(os.path.dirname(files[0]), collector)
     else:
-        counts, topics, damage = Counter(), {}, None
+        counts, topics = Counter(), {}
         for f in files:
             scan = McapScan(f, collector.on_message, on_progress=progress,
-                            on_batch=collector.on_batch)
+                            on_batch=collector.on_batch, max_chunk_bytes=max_chunk_bytes)
             collector.scan = scan
             scan.wanted = collector.wanted_channel
             scan.run()
             for cid, n in scan.counts.items():
-                ch = scan.channels[cid]
-                counts[ch.topic] += n
+                if n:
+                    counts[scan.channels[cid].topic] += n
             for ch in scan.channels.values():
                 schema = scan.schemas.get(ch.schema_id)
                 topics[ch.topic] = schema.name if schema else '(no schema)'
-            if scan.damage is not None:
-                damage = [{'file': f, 'offset': scan.damage.offset,
-                           'reason': scan.damage.reason}]
-                break
+            damage.extend({'file': f, 'offset': d.start, 'end': d.end, 'reason': d.reason,
+                           'messages_lost': d.messages_lost} for d in scan.damage)
     for t in collector.wanted:
         collector.flush(t)
     return collector, counts, topics, damage, files, meta
