@@ -2,7 +2,9 @@
 the geometry, grid and output-folder arguments."""
 
 import argparse
+import contextlib
 import math
+import signal
 import sys
 
 from sinaflex_master_kinematics.core.geometry import GeometryError, load_geometry
@@ -23,6 +25,27 @@ def progress(total, desc, enabled=True, unit='pt'):
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit=unit, unit_scale=True,
                 disable=None if enabled else True, file=sys.stderr, leave=False)
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """
+    Within the block, SIGTERM raises KeyboardInterrupt (as Ctrl-C does).
+
+    So that a terminated command cleans up as an interrupted one does (temporary files
+    removed, workers stopped); the previous handler is restored after. Main thread only.
+    """
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:          # not the main thread: leave the handler alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def geometry_and_model(args):

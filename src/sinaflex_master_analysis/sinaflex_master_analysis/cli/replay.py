@@ -9,7 +9,8 @@ import os
 import sys
 import time
 
-from sinaflex_master_analysis.cli.common import EXIT_DAMAGED, InputError, output_folder, progress
+from sinaflex_master_analysis.cli.common import (EXIT_DAMAGED, InputError, output_folder, progress,
+                                                 sigterm_as_interrupt)
 from sinaflex_master_analysis.replay.options import (DEFAULT_BASE_FRAME, DEFAULT_MAX_SKEW_S,
                                                      INDEX_CHOICES, OptionsError, ReplayOptions)
 from sinaflex_master_kinematics.core.geometry import GeometryError, load_geometry
@@ -70,7 +71,8 @@ def options_from_args(args):
 
 def run(args, out):
     """The ``replay`` subcommand."""
-    summary = replay_bag(args.bag, args.out, options_from_args(args), out=out)
+    with sigterm_as_interrupt():
+        summary = replay_bag(args.bag, args.out, options_from_args(args), out=out)
     damage = summary.get('damage')
     if damage:
         print(f"sinaflex-workspace: the bag is damaged: {len(damage['ranges'])} damaged "

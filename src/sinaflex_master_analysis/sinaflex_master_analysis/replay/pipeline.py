@@ -9,13 +9,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 import gc
 from itertools import chain, repeat
-import mmap
-import multiprocessing
 import os
-import pickle
-import shutil
-import struct
-import tempfile
 from typing import Dict, List, Optional
 
 import numpy as np
@@ -23,11 +17,13 @@ import numpy as np
 
 from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.kinematics import HandleModel
+from sinaflex_master_kinematics.core.monitor import NON_FINITE_OUTPUT, within_limits
 from sinaflex_master_kinematics.core.pairing import (HandlePairer, PairedSample, Rejection,
                                                      new_stream_sample, stream_joints,
                                                      validate_samples)
 
 from sinaflex_master_analysis.replay.options import bag_topic_key
+from sinaflex_master_analysis.replay.workers import run_per_handle  # noqa: F401 (re-export)
 from sinaflex_master_analysis.bag.joint_states import (JOINT_STATE, JointStateBatch,
                                                        decode_joint_state_rows,
                                                        decode_joint_states_bulk,
@@ -354,91 +350,6 @@ def gc_paused():
             gc.enable()
 
 
-def _child(job, k, path):
-    # In the forked worker: the outcome goes to a file in /dev/shm, its arrays out of band
-    # (pickle protocol 5) as raw bytes the parent maps without copying. A Pool's pipe takes
-    # ~0.5 s to carry the 80 MB of one handle of a 1 M-message bag.
-    try:
-        outcome = ('ok', job(k))
-    except BaseException as exc:  # noqa: BLE001 - re-raised in the parent
-        outcome = ('error', exc)
-    buffers = []
-    try:
-        meta = pickle.dumps(outcome, protocol=5, buffer_callback=buffers.append)
-    except Exception as exc:  # noqa: BLE001 - an outcome that does not pickle
-        buffers = []
-        meta = pickle.dumps(('error', RuntimeError(f'worker {k}: {outcome[1]!r} ({exc})')),
-                            protocol=5)
-    raws = [b.raw() for b in buffers]
-    with open(path, 'wb') as f:
-        f.write(struct.pack('<QQ', len(meta), len(raws)))
-        f.write(struct.pack(f'<{len(raws)}Q', *[r.nbytes for r in raws]))
-        f.write(meta)
-        for r in raws:
-            f.write(r)
-
-
-def _load_outcome(path):
-    """(status, value) written by _child; its arrays are views of a private (copy-on-write)
-    mapping of the file, which may then be deleted."""
-    with open(path, 'rb') as f:
-        mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY)
-    n_meta, n_buf = struct.unpack_from('<QQ', mapped, 0)
-    sizes = struct.unpack_from(f'<{n_buf}Q', mapped, 16)
-    o = 16 + 8 * n_buf
-    view = memoryview(mapped)
-    meta = view[o:o + n_meta]
-    o += n_meta
-    buffers = []
-    for size in sizes:
-        buffers.append(view[o:o + size])
-        o += size
-    return pickle.loads(meta, buffers=buffers)
-
-
-def _scratch_dir(need=2 << 30):
-    """/dev/shm (memory) when it has room (a container's default 64 MB does not), else the
-    temp directory."""
-    try:
-        st = os.statvfs('/dev/shm')
-        if st.f_bavail * st.f_frsize >= need:
-            return '/dev/shm'
-    except OSError:
-        pass
-    return None
-
-
-def run_per_handle(job, n, workers=None):
-    """``[job(0), ..., job(n - 1)]``, in forked processes when n > 1 and there are cores to
-    spare (the handles are independent: each one's pairing and kinematics run side by side);
-    results come back pickled (see _child), a worker's exception is re-raised here."""
-    workers = min(n, os.cpu_count() or 1) if workers is None else min(workers, n)
-    if workers <= 1 or 'fork' not in multiprocessing.get_all_start_methods():
-        return [job(k) for k in range(n)]
-    ctx = multiprocessing.get_context('fork')
-    tmp = tempfile.mkdtemp(prefix='sinaflex-replay-', dir=_scratch_dir())
-    results = []
-    try:
-        for first in range(0, n, workers):
-            wave = range(first, min(first + workers, n))
-            paths = [os.path.join(tmp, f'{k}.pickle') for k in wave]
-            procs = [ctx.Process(target=_child, args=(job, k, path), daemon=True)
-                     for k, path in zip(wave, paths)]
-            for proc in procs:
-                proc.start()
-            for k, proc, path in zip(wave, procs, paths):
-                proc.join()
-                if not os.path.exists(path):
-                    raise RuntimeError(f'worker {k} died (exit code {proc.exitcode})')
-                status, value = _load_outcome(path)
-                if status == 'error':
-                    raise value
-                results.append(value)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return results
-
-
 def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy, max_skew_ns,
                 start_ns=None, end_ns=None):
     """Feed one handle's samples, in log-time order, through the node's validation rules and
@@ -525,26 +436,41 @@ class PairedColumns:
 
 def compute_handle(model, paired: PairedColumns, rejected, noted, characteristic_length_m=1.0,
                    chunk=65536, progress=None):
-    """Batched kinematics of the paired samples of one handle."""
-    n = len(paired)
+    """
+    Compute the batched kinematics of the paired samples of one handle, as the node would.
+
+    A sample whose joints are not finite after the transmissions (a glitch such as 1e308
+    times a ratio), or whose indices come out non-finite, is rejected as the node rejects it
+    (``non_finite_output``: nothing published) and counted in ``rejected``.
+    """
     t, q, grip, skew = paired.arrays()
-    if n:
-        st = evaluate(model, q, keep_jacobians=False, chunk=chunk,
-                      characteristic_length_m=characteristic_length_m, progress=progress)
-        idx = st.indices
-        g_lo, g_hi = model.geometry.joint_limits_rad['gripper']
-        indices = {'manipulability': idx.manipulability,
-                   'translational': idx.translational_inverse_condition,
-                   'rotational': idx.rotational_inverse_condition,
-                   'sigma_min': idx.sigma_min, 'condition_number': idx.condition_number}
-        return HandleReplay(model.name, t, q, grip, skew, st.p_base_ee_m, st.p_base_rcm_m,
-                            indices, st.within_limits & (grip >= g_lo) & (grip <= g_hi),
-                            rejected, noted)
-    empty = np.zeros(0)
-    return HandleReplay(model.name, t, q, grip, skew, np.zeros((0, 3)), np.zeros((0, 3)),
-                        {k: empty for k in ('manipulability', 'translational', 'rotational',
-                                            'sigma_min', 'condition_number')},
-                        np.zeros(0, bool), rejected, noted)
+    finite = np.isfinite(q).all(axis=1) & np.isfinite(grip)
+    if not finite.all():
+        rejected[NON_FINITE_OUTPUT] += int((~finite).sum())
+        t, q, grip, skew = t[finite], q[finite], grip[finite], skew[finite]
+    names = ('manipulability', 'translational', 'rotational', 'sigma_min', 'condition_number')
+    if not len(t):
+        empty = np.zeros(0)
+        return HandleReplay(model.name, t, q, grip, skew, np.zeros((0, 3)), np.zeros((0, 3)),
+                            {k: empty for k in names}, np.zeros(0, bool), rejected, noted)
+    st = evaluate(model, q, keep_jacobians=False, chunk=chunk,
+                  characteristic_length_m=characteristic_length_m, progress=progress)
+    idx = st.indices
+    indices = dict(zip(names, (idx.manipulability, idx.translational_inverse_condition,
+                               idx.rotational_inverse_condition, idx.sigma_min,
+                               idx.condition_number)))
+    p_ee, p_rcm = st.p_base_ee_m, st.p_base_rcm_m
+    within = within_limits(model.geometry, st.within_limits, grip)
+    # The node publishes only when these four indices are finite.
+    ok = np.isfinite(idx.manipulability + idx.sigma_min + idx.translational_inverse_condition
+                     + idx.rotational_inverse_condition)
+    if not ok.all():
+        rejected[NON_FINITE_OUTPUT] += int((~ok).sum())
+        t, q, grip, skew, p_ee, p_rcm, within = (a[ok] for a in (t, q, grip, skew, p_ee,
+                                                                 p_rcm, within))
+        indices = {k: v[ok] for k, v in indices.items()}
+    return HandleReplay(model.name, t, q, grip, skew, p_ee, p_rcm, indices, within, rejected,
+                        noted)
 
 
 def compare_recorded(model, hr: HandleReplay, records, schema, characteristic_length_m=1.0):

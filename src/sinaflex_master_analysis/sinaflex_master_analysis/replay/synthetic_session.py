@@ -62,20 +62,22 @@ def _other_topics(writer, stamps, every):
 
 def write_session(path, geometry, seconds=2.0, rate_hz=200.0, handles=('left', 'right'),
                   nan_every=0, extra_topics=True, chunk_size=1 << 20, fill_velocity=False,
-                  layout=None, progress=None, keep_written=True):
+                  layout=None, progress=None, keep_written=True, compression='zstd'):
     """
     Write a recorded session: motor and encoder JointStates of each handle at rate_hz.
 
     ``layout`` is 'folder' (rosbag2's) or 'file'; by default a path ending in .mcap is a
     single file. Every ``nan_every``-th encoder sample carries a NaN. Returns the list of
     (handle, stream, stamp_ns, names, positions) written (empty without keep_written);
-    ``progress(n)`` gets the number of messages written.
+    ``progress(n)`` gets the number of messages written; ``compression`` is the chunks'
+    (zstd, lz4 or none).
     """
     layout = layout or ('file' if str(path).endswith('.mcap') else 'folder')
     n = int(seconds * rate_hz)
     written = []
     qos = [qos_profile('best_effort', 10)]       # the simulator's sensor-data QoS
-    with BagWriter(path, layout=layout, chunk_size=chunk_size, progress=progress) as w:
+    with BagWriter(path, layout=layout, chunk_size=chunk_size, compression=compression,
+                   progress=progress) as w:
         streams = {}
         for h in handles:
             for stream, names in (('motor', MOTOR_JOINTS), ('encoder', ENCODER_JOINTS)):

@@ -91,7 +91,8 @@ class SamplesCsv:
             write_csv_part(self.part_path(k), handle, hr)
             return
         proc = multiprocessing.get_context('fork').Process(
-            target=write_csv_part, args=(self.part_path(k), handle, hr), daemon=True)
+            target=_write_csv_part_child, args=(os.getpid(), self.part_path(k), handle, hr),
+            daemon=True)
         proc.start()
         self._procs.append(proc)
 
@@ -105,6 +106,9 @@ class SamplesCsv:
         for proc in self._procs:
             proc.join()
         if any(p.exitcode != 0 for p in self._procs):
+            for k in range(parts):
+                if os.path.exists(self.part_path(k)):
+                    os.remove(self.part_path(k))
             raise OSError(f'writing {self.path} failed')
         with open(self.path + '.tmp', 'w', encoding='utf-8') as out:
             out.write('handle,' + ','.join(SAMPLE_COLUMNS) + '\n')
@@ -116,6 +120,13 @@ class SamplesCsv:
                     shutil.copyfileobj(part, out, 1 << 20)
                 os.remove(self.part_path(k))
         os.replace(self.path + '.tmp', self.path)
+
+
+def _write_csv_part_child(parent_pid, path, handle, hr):
+    # A forked writer dies with the replay (SIGKILL included): no orphan keeps writing.
+    from sinaflex_master_analysis.replay.workers import die_with_parent
+    die_with_parent(parent_pid)
+    write_csv_part(path, handle, hr)
 
 
 def write_csv_part(path, handle, hr, block=4096):
