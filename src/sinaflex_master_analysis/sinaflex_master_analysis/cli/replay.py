@@ -205,24 +205,31 @@ def replay_bag(bag, out_dir, options=None, out=None):
     if damage:
         summary['damage'] = {**damage[0], 'ranges': damage,
                              'messages_recovered': int(sum(counts.values()))}
-    write_samples_npz(out_dir, results)
-    if opts.write_bag:
-        from sinaflex_master_analysis.replay.output_bag import write_output_bag
-        total_out = 3 * sum(len(hr.t_ns) for hr in results.values())
-        try:
-            with progress(total_out, 'write bag', opts.progress, unit='msg') as bar:
-                summary['output_bag'] = write_output_bag(opts.write_bag, results, models,
-                                                         opts.base_frame,
-                                                         progress=bar.update)
-        except OSError as exc:
-            raise InputError(f'--write-bag {opts.write_bag}: {exc.strerror or exc}') from None
-    summary['elapsed_s'] = time.perf_counter() - t_start
-    write_report(out_dir, summary, results, opts.warning_index, opts.warning_threshold,
-                 figures=opts.figures, before_summary=lambda: csv.finish(len(handles)),
-                 t_start=t_start, interactive=opts.interactive)
+    try:
+        write_samples_npz(out_dir, results)
+        if opts.write_bag:
+            _write_bag(opts, results, models, summary)
+        summary['elapsed_s'] = time.perf_counter() - t_start
+        write_report(out_dir, summary, results, opts.warning_index, opts.warning_threshold,
+                     figures=opts.figures, before_summary=lambda: csv.finish(len(handles)),
+                     t_start=t_start, interactive=opts.interactive)
+    except OSError as exc:
+        raise InputError(f'{out_dir}: writing the outputs failed ({exc.strerror or exc}); '
+                         f'no summary.json was written') from None
     if out is not None:
         _print_summary(out, summary, counts, out_dir, opts.warning_threshold)
     return summary
+
+
+def _write_bag(opts, results, models, summary):
+    from sinaflex_master_analysis.replay.output_bag import write_output_bag
+    total = 3 * sum(len(hr.t_ns) for hr in results.values())
+    try:
+        with progress(total, 'write bag', opts.progress, unit='msg') as bar:
+            summary['output_bag'] = write_output_bag(opts.write_bag, results, models,
+                                                     opts.base_frame, progress=bar.update)
+    except OSError as exc:
+        raise InputError(f'--write-bag {opts.write_bag}: {exc.strerror or exc}') from None
 
 
 def _print_summary(out, summary, counts, out_dir, threshold):
