@@ -9,7 +9,6 @@ import sys
 import time
 
 import pytest
-import yaml
 
 from bag_factory import write_session
 from sinaflex_master_analysis.cli import EXIT_INPUT, EXIT_INTERRUPTED, main

@@ -60,14 +60,14 @@ def _find(type_name, ext):
 
 @lru_cache(maxsize=None)
 def msg_text(type_name):
-    """The .msg text of a message type."""
+    """Return the .msg text of a message type."""
     with open(_find(type_name, 'msg'), encoding='utf-8') as f:
         return f.read()
 
 
 @lru_cache(maxsize=None)
 def type_hash(type_name):
-    """The RIHS01 type description hash of a message type (as rosbag2 records it)."""
+    """Return the RIHS01 type description hash of a message type (as rosbag2 records it)."""
     pkg, name = _split_type(type_name)
     with open(_find(type_name, 'json'), encoding='utf-8') as f:
         hashes = json.load(f).get('type_hashes', [])
@@ -80,7 +80,7 @@ def type_hash(type_name):
 @lru_cache(maxsize=None)
 def fields_of(type_name):
     """
-    The fields of a message type: (name, base type, array kind, array length) in order.
+    Return the fields of a message type: (name, base type, array kind, array length) in order.
 
     ``base type`` is a primitive, 'string', or a full 'pkg/msg/Name'; ``array kind`` is
     None, 'fixed' or 'sequence' (bounded or not). Constants and comments are skipped.
@@ -110,7 +110,7 @@ def fields_of(type_name):
 
 
 def message_definition(type_name):
-    """The schema text rosbag2 embeds: the .msg, then every dependency once (``MSG: pkg/N``)."""
+    """Return the schema text rosbag2 embeds: the .msg, then each dependency (``MSG: pkg/N``)."""
     # Breadth first, in order of appearance, as rosbag2's local definition source lists them.
     seen, order, queue = {type_name}, [], [type_name]
     while queue:

@@ -40,8 +40,11 @@ def top_level_fields(schema_text: str):
 
 
 def is_exact_joint_state(schema) -> bool:
-    """True when the schema is sensor_msgs/msg/JointState with the standard field layout
-    (so the fixed CDR layout applies), whatever the writer's comments or dependency order."""
+    """
+    Tell whether a schema is sensor_msgs/msg/JointState with the standard field layout.
+
+    Then the fixed CDR layout applies, whatever the writer's comments or dependency order.
+    """
     if schema.name != JOINT_STATE or schema.encoding != 'ros2msg':
         return False
     try:
@@ -62,13 +65,13 @@ class JointStateBatch:
 
 
 def decode_joint_state_rows(rows):
-    """Decode equal-length JointState payloads given as the rows of a (k, L) uint8 array.
+    """
+    Decode equal-length JointState payloads given as the rows of a (k, L) uint8 array.
 
-    The first row is decoded in full (the template); every row whose structural bytes
-    (lengths, counts, names; not padding or slack) equal the template's shares its names and
-    layout, and its stamp and positions are read for all rows at once. Returns (match (k,),
-    stamp_ns (k,), names or None, positions (k, n)); rows with match False need
-    decode_joint_state one by one.
+    The first row is decoded in full (the template); every row whose structural bytes (lengths,
+    counts, names; not padding or slack) equal the template's shares its names and layout, and
+    its stamp and positions are read for all rows at once. Returns (match (k,), stamp_ns (k,),
+    names or None, positions (k, n)); rows with match False need decode_joint_state one by one.
     """
     k, length = rows.shape
     none = (np.zeros(k, dtype=bool), np.zeros(k, dtype=np.int64), None, np.zeros((k, 0)))
@@ -90,7 +93,10 @@ def decode_joint_state_rows(rows):
 
 
 def decode_joint_states_bulk(payloads, log_times):
-    """Decode many JointState payloads: numpy over rows that share the first one's template.
+    """
+    Decode many JointState payloads.
+
+    numpy over rows that share the first one's template.
 
     Rows of the same length whose bytes outside the stamp and the float arrays equal the
     template's are read as 2-D array views; the others one by one (decode_joint_state).

@@ -36,7 +36,7 @@ def _kind_of(path):
 
 
 def read_metadata(meta_path):
-    """The ``rosbag2_bagfile_information`` mapping of a metadata.yaml (BagError if not)."""
+    """Return the ``rosbag2_bagfile_information`` mapping of a metadata.yaml (BagError if not)."""
     if os.path.isdir(meta_path):
         raise BagError(f'{meta_path}: a directory, not a rosbag2 metadata file')
     try:

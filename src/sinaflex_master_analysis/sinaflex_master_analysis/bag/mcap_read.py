@@ -263,7 +263,7 @@ class McapScan:
             self.on_progress(max(0, size - reported))
 
     def _resync(self, buf, size, start):
-        """The next offset after ``start`` where a record can be trusted to begin."""
+        """Return the next offset after ``start`` where a record can be trusted to begin."""
         if self.chunk_starts:
             later = [c for c, _ in self.chunk_starts if c > start]
             if later:

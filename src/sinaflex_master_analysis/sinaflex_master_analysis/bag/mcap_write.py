@@ -165,8 +165,10 @@ class BagWriter:
 
     def write_samples(self, log_times_ns, channels):
         """
-        Write k samples: sample i is one message per (cid, payloads) in ``channels`` (in that
-        order), all at log_times_ns[i]; payloads is a (k, L) uint8 array.
+        Write k samples, each one message per channel.
+
+        Sample i is one message per (cid, payloads) in ``channels`` (in that order), all at
+        log_times_ns[i]; payloads is a (k, L) uint8 array.
 
         The samples' records go into the file in the order given, whole samples per chunk.
         Readers that want log-time order across topics get it from the chunk and message
@@ -201,8 +203,11 @@ class BagWriter:
             i = j
 
     def _records(self, log_times, channels):
-        """The (k, R) record bytes of k samples (one message record per channel each), where
-        each channel's record starts inside a row, and the channel ids."""
+        """
+        Lay out the (k, R) record bytes of k samples (one message record per channel each).
+
+        Returns them, where each channel's record starts inside a row, and the channel ids.
+        """
         k = len(log_times)
         widths, where, o = [], [], 0
         for cid, payloads in channels:
@@ -267,8 +272,7 @@ class BagWriter:
     # --- closing --------------------------------------------------------------------------
 
     def bag_metadata(self):
-        """rosbag2's bag information (what metadata.yaml holds under
-        ``rosbag2_bagfile_information``)."""
+        """Return rosbag2's bag information (metadata.yaml's rosbag2_bagfile_information)."""
         t0, t1 = self._t0 or 0, self._t1 or 0
         count = sum(t.count for t in self._topics.values())
         return {
@@ -291,8 +295,11 @@ class BagWriter:
             'custom_data': {}, 'ros_distro': 'jazzy'}
 
     def close(self):
-        """Finish the file (metadata record, summary, footer) and move the bag into place;
-        returns its path."""
+        """
+        Finish the file (metadata record, summary, footer) and move the bag into place.
+
+        returns its path.
+        """
         if self._closed:
             return self.path
         try:

@@ -57,7 +57,7 @@ def register(sub):
 
 
 def options_from_args(args):
-    """The ReplayOptions of the command's flags (InputError for malformed ones)."""
+    """Return the ReplayOptions of the command's flags (InputError for malformed ones)."""
     return ReplayOptions(
         handles=tuple(h for h in args.handle.split(',') if h),
         motor_topics=_topic_overrides(args.motor_topic, '--motor-topic'),
@@ -70,7 +70,7 @@ def options_from_args(args):
 
 
 def run(args, out):
-    """The ``replay`` subcommand."""
+    """Run the ``replay`` subcommand."""
     with sigterm_as_interrupt():
         summary = replay_bag(args.bag, args.out, options_from_args(args), out=out)
     damage = summary.get('damage')

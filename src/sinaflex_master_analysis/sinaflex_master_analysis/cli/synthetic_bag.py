@@ -31,7 +31,7 @@ def register(sub):
 
 
 def run(args, out):
-    """The ``synthetic-bag`` subcommand."""
+    """Run the ``synthetic-bag`` subcommand."""
     from sinaflex_master_analysis.replay.synthetic_session import write_session
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         raise InputError(f'--seconds {args.seconds:g}: must be a finite number > 0')

@@ -1,8 +1,11 @@
-"""What one replay is asked to do: the bag-independent options, checked before any work.
+"""
+What one replay is asked to do.
 
-The CLI builds one ``ReplayOptions`` from its flags; a fleet task builds it directly. Every
-check here raises ``OptionsError`` with one line that names the option, so a bad value never
-reaches the pipeline (where it would be a traceback or a silent wrong number).
+the bag-independent options, checked before any work.
+
+The CLI builds one ``ReplayOptions`` from its flags; a fleet task builds it directly. Every check
+here raises ``OptionsError`` with one line that names the option, so a bad value never reaches the
+pipeline (where it would be a traceback or a silent wrong number).
 """
 
 from dataclasses import dataclass, field
@@ -47,7 +50,7 @@ def resolve_topic(name: str, what: str = 'topic') -> str:
 
 @lru_cache(maxsize=4096)
 def bag_topic_key(name: str) -> str:
-    """The resolved form of a topic name as written in a bag ('' when it is not valid)."""
+    """Return the resolved form of a topic name as written in a bag ('' when it is not valid)."""
     try:
         return resolve_topic(name)
     except OptionsError:

@@ -25,7 +25,7 @@ WINDOW = 4096          # samples per handle and window (about 2-4 s at 1 kHz)
 
 
 def near_singular_series(hr, singularity=None):
-    """The node's near_singular flag after each sample of a HandleReplay (its hysteresis)."""
+    """Return the node's near_singular flag after each sample of a HandleReplay."""
     hyst = singularity or SingularityHysteresis()
     field = {'manipulability': 'manipulability', 'translational': 'translational',
              'rotational': 'rotational'}[hyst.index]
@@ -49,7 +49,7 @@ class _HandleEncoder:
             'jacobian_frame': frame})
 
     def encode(self, model, hr, rows, near, characteristic_length_m):
-        """The (pose, dexterity, kinematics) payload arrays of the samples ``rows``."""
+        """Return the (pose, dexterity, kinematics) payload arrays of the samples ``rows``."""
         st = evaluate(model, hr.q[rows], characteristic_length_m=characteristic_length_m)
         n = len(rows)
         idx = st.indices

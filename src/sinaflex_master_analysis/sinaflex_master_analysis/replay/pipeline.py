@@ -1,6 +1,9 @@
-"""Replay a recorded session: pair motor and encoder samples per handle exactly as the live
-node does (``sinaflex_master_kinematics.core.pairing``, the same code), then compute pose and
-indices of every paired sample in batches.
+"""
+Replay a recorded session.
+
+Pair motor and encoder samples per handle exactly as the live node does
+(``sinaflex_master_kinematics.core.pairing``, the same code), then compute pose and indices of
+every paired sample in batches.
 """
 
 from array import array
@@ -36,7 +39,7 @@ FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (b
 
 
 def stamp_ns(sec, nanosec):
-    """A builtin_interfaces/Time as integer nanoseconds."""
+    """Return a builtin_interfaces/Time as integer nanoseconds."""
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
@@ -46,9 +49,12 @@ class ReplayError(Exception):
 
 @dataclass
 class TopicData:
-    """Decoded samples of one JointState topic, as blocks of messages that share a joint-name
-    list: (seq, log_time_ns, stamp_ns, names, positions (k, n)); ``seq`` is each message's
-    place in the topic's file order (malformed ones leave gaps)."""
+    """
+    Decoded samples of one JointState topic, as blocks of messages that share a name list.
+
+    A block is (seq, log_time_ns, stamp_ns, names, positions (k, n)); ``seq`` is each
+    message's place in the topic's file order (malformed ones leave gaps).
+    """
 
     topic: str
     blocks: List[tuple] = field(default_factory=list)
@@ -65,8 +71,12 @@ class TopicData:
                                 np.asarray(positions, float).reshape(len(seq), -1)))
 
     def in_file_order(self):
-        """(order, log_time_ns) of all decoded messages: ``order`` sorts the blocks'
-        concatenated rows into file order; the log times are in that order."""
+        """
+        Return (order, log_time_ns) of all decoded messages.
+
+        ``order`` sorts the blocks' concatenated rows into file order; the log times are in
+        that order.
+        """
         if not self.blocks:
             z = np.zeros(0, np.int64)
             return z, z
@@ -74,8 +84,11 @@ class TopicData:
         return order, np.concatenate([b[1] for b in self.blocks])[order]
 
     def log_time_span(self):
-        """(first in file order, earliest, latest) log time [ns], or None with no message
-        (from the blocks, without sorting them)."""
+        """
+        Return (first in file order, earliest, latest) log time [ns], or None.
+
+        From the blocks, without sorting them; None when there is no message.
+        """
         if not self.blocks:
             return None
         seq, lt = min(self.blocks, key=lambda b: b[0].min())[:2]
@@ -160,8 +173,12 @@ class _Collector:
         self._pending(key, 1)
 
     def on_batch(self, ch, chunk, log_times, starts, ends):
-        """The wanted messages of one chunk (McapScan's on_batch): equal-length payloads are
-        gathered into (k, L) arrays with no Python object per message."""
+        """
+        Take the wanted messages of one chunk (McapScan's on_batch).
+
+        Equal-length payloads are gathered into (k, L) arrays with no Python object per
+        message.
+        """
         key = bag_topic_key(ch.topic)
         if key in self.kinematics:
             for t, a, b in zip(log_times, starts, ends):
@@ -229,7 +246,7 @@ class _Collector:
 
 
 def _library_decode(schema, payloads, times):
-    """JointStates whose schema text is not the standard layout: the mcap-ros2 decoder."""
+    """Decode JointStates whose schema text is not the standard layout: the mcap-ros2 decoder."""
     from mcap.records import Schema as McapSchema
     from mcap_ros2.decoder import DecoderFactory
     decoder = DecoderFactory().decoder_for('cdr', McapSchema(
@@ -249,7 +266,7 @@ def _library_decode(schema, payloads, times):
 
 
 def _read_sqlite(folder, collector):
-    """A sqlite3 rosbag2 folder through rosbags (every file it lists; the same decode path)."""
+    """Read a sqlite3 rosbag2 folder through rosbags (every file; the same decode path)."""
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
     counts, topics = Counter(), {}
@@ -313,8 +330,10 @@ def read_bag(path, wanted_topics, kinematics_topics, progress=None,
 
 
 def _validated(geometry, stream, td: TopicData):
-    """Validate every sample of a topic with the node's rules, one block (name list) at a
-    time. Returns (log times, stamps, joints (N, k), reasons list, notes list) in file order.
+    """
+    Validate every sample of a topic with the node's rules, one block (name list) at a time.
+
+    Returns (log times, stamps, joints (N, k), reasons list, notes list) in file order.
     """
     order, lt = td.in_file_order()
     n = lt.size
@@ -339,8 +358,12 @@ def _validated(geometry, stream, td: TopicData):
 
 @contextmanager
 def gc_paused():
-    """Pause the cyclic garbage collector: a replay makes millions of small acyclic objects
-    (decoded names, samples), and collections that rescan them all halve its speed."""
+    """
+    Pause the cyclic garbage collector.
+
+    A replay makes millions of small acyclic objects (decoded names, samples), and collections
+    that rescan them all halve its speed.
+    """
     was = gc.isenabled()
     gc.disable()
     try:
@@ -352,8 +375,11 @@ def gc_paused():
 
 def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy, max_skew_ns,
                 start_ns=None, end_ns=None):
-    """Feed one handle's samples, in log-time order, through the node's validation rules and
-    its HandlePairer; returns (PairedSample list, rejected Counter, noted Counter)."""
+    """
+    Feed one handle's samples, in log-time order, through the node's rules and HandlePairer.
+
+    Returns (PairedColumns, rejected Counter, noted Counter).
+    """
     geometry = model.geometry
     rejected, noted = Counter(), Counter()
     for td in (motor, encoder):

@@ -32,8 +32,11 @@ def _joint_state_layout(names, frame_id, with_velocity):
 
 
 def _other_topics(writer, stamps, every):
-    """A recorder's other topics: /rosout, /parameter_events and /chatter every ``every``
-    samples."""
+    """
+    Write a recorder's other topics.
+
+    /rosout, /parameter_events and /chatter every ``every`` samples.
+    """
     layouts = {
         '/rosout': ('rcl_interfaces/msg/Log', FixedLayout('rcl_interfaces/msg/Log', {
             'name': 'console_simulator', 'msg': 'publishing both handles',

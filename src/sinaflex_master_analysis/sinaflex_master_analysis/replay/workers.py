@@ -58,8 +58,11 @@ def _child(job, k, fd, parent_pid):
 
 
 def _load_outcome(fd):
-    """(status, value) written by _child; its arrays are views of a private (copy-on-write)
-    mapping of the memory file."""
+    """
+    (status, value) written by _child.
+
+    its arrays are views of a private (copy-on-write) mapping of the memory file.
+    """
     if os.fstat(fd).st_size < 16:
         return None
     mapped = mmap.mmap(fd, 0, access=mmap.ACCESS_COPY)
