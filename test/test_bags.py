@@ -390,7 +390,7 @@ def test_absurd_declared_sizes_are_damage(tmp_path, plain, usize, reason):
     code, _ = run(['replay', str(bad), '--out', str(tmp_path / 'r'), '--no-figures'])
     s = _summary(tmp_path / 'r')
     assert code == EXIT_DAMAGED and reason in s['damage']['reason']
-    assert s['handles']['left']['paired_samples'] > 50
+    assert s['handles']['left']['paired_samples'] > 30
 
 
 @pytest.mark.parametrize('compression', ['zstd', 'lz4'])
@@ -454,3 +454,72 @@ def test_a_glitch_sample_is_rejected_as_the_node_rejects_it(tmp_path, typestore,
     assert sum(rejected.values()) >= 1
     assert set(rejected) <= {'non_finite_output', 'non_finite_position'}
     assert s['handles']['right']['rejected'] == {}
+
+
+def test_the_replays_defaults_are_the_nodes():
+    from sinaflex_master_analysis.replay import options
+    from sinaflex_master_kinematics.core.monitor import SingularityHysteresis
+    from sinaflex_master_kinematics.ros.node_parameters import BY_NAME
+    assert options.DEFAULT_PAIRING_POLICY == BY_NAME['pairing_policy'].default
+    assert options.DEFAULT_PAIRING_TIMEOUT_S == BY_NAME['pairing_timeout_s'].default
+    assert options.DEFAULT_MAX_SKEW_S == BY_NAME['max_skew_s'].default
+    assert options.DEFAULT_BASE_FRAME == BY_NAME['base_frame'].default
+    h = SingularityHysteresis()
+    assert (h.index, h.enter, h.leave) == (
+        BY_NAME['singularity_index'].default, BY_NAME['singularity_enter_threshold'].default,
+        BY_NAME['singularity_leave_threshold'].default)
+
+
+def test_cycle_pairing_equals_the_nodes_timer_driven_pairer(tmp_path, geometry):
+    # The node runs HandlePairer('cycle') and calls expire() from a timer; the replay drives
+    # the same pairer by log time, as an ideal timer would: a waiting sample expires as soon
+    # as its timeout has passed, before any later sample. A session where encoder samples go
+    # missing and arrive late (so that the timeout matters) must pair the same either way.
+    from sinaflex_master_analysis.replay.pipeline import pair_handle, read_bag
+    from sinaflex_master_kinematics.core.kinematics import HandleModel
+    from sinaflex_master_kinematics.core.pairing import (HandlePairer, PairedSample,
+                                                         validate_sample)
+    from sinaflex_master_analysis.bag.mcap_write import BagWriter
+    from sinaflex_master_analysis.bag.cdr import FixedLayout
+    rng = np.random.default_rng(7)
+    events = []                                     # (log time, stream, stamp, positions)
+    for k in range(400):
+        t = T0_NS + k * 1_000_000
+        motor, enc = driver_readings(geometry, 'left', k / 1000)
+        events.append((t, 'motor', t, motor))
+        if rng.random() < 0.8:                      # 20 % of the cycles lose the encoder
+            lag = int(rng.choice([100_000, 3_030_000, 7_070_000]))   # no ties in log time
+            events.append((t + lag, 'encoder', t + lag // 2, enc))
+    events.sort(key=lambda e: e[0])
+    bag = tmp_path / 'jitter.mcap'
+    with BagWriter(str(bag), layout='file') as w:
+        for stream, names in (('motor', MOTOR), ('encoder', ENCODER)):
+            lay = FixedLayout(JS, {'header.frame_id': '', 'name': list(names),
+                                   'position': len(names), 'velocity': 0, 'effort': 0})
+            mine = [e for e in events if e[1] == stream]
+            st = np.array([e[2] for e in mine])
+            rows = lay.encode(len(mine), {'header.stamp.sec': st // 10**9,
+                                          'header.stamp.nanosec': st % 10**9,
+                                          'position': np.array([e[3] for e in mine])})
+            cid = w.add_topic(f'/left/{stream}/joint_states', JS)
+            w.write_samples(np.array([e[0] for e in mine]), [(cid, rows)])
+    topics = ['/left/motor/joint_states', '/left/encoder/joint_states']
+    collector, *_ = read_bag(str(bag), topics, [])
+    model = HandleModel.from_geometry(geometry, 'left')
+    paired, _, _ = pair_handle(model, collector.data[topics[0]], collector.data[topics[1]],
+                               'cycle', 20_000_000)
+    pairer, expected = HandlePairer('cycle', 20_000_000), []
+    for log_time, stream, stamp, pos in events:
+        due = pairer.pending_since_ns + pairer.timeout_ns + 1
+        if pairer.pending is not None and due <= log_time:     # the ideal timer fires
+            expected.append(pairer.expire(due))
+        names = MOTOR if stream == 'motor' else ENCODER
+        expected.append(pairer.offer(validate_sample(geometry, stream, stamp, names, pos),
+                                     log_time))
+    expected.append(pairer.expire(1 << 62))
+    expected = [p for p in expected if type(p) is PairedSample]
+    t, q, _, skew = paired.arrays()
+    assert len(expected) > 350
+    assert t.tolist() == [p.stamp_ns for p in expected]
+    assert skew.tolist() == [p.skew_ns for p in expected]
+    assert [tuple(r) for r in q.tolist()] == [p.q for p in expected]

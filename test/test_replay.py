@@ -147,7 +147,7 @@ def test_replay_outputs_and_recomputed_values(session, geometry, tmp_path):
     for h in ('left', 'right'):
         d = s['handles'][h]
         assert d['rejected']['non_finite_position'] == 10         # every 40th encoder sample
-        assert d['paired_samples'] > 700
+        assert d['paired_samples'] > 380          # one per driver cycle (cycle policy)
     npz = np.load(out / 'samples.npz')
     model = HandleModel.from_geometry(geometry, 'left')
     st = evaluate(model, npz['left_q'])
@@ -376,7 +376,7 @@ def test_other_writers_schema_text_and_library_fallback(tmp_path, geometry):
             _add_left_pair(w, chans, t, 1000, 0.3)
         w.finish()
     s = _replay_left(p, tmp_path)
-    assert s['handles']['left']['paired_samples'] == 99
+    assert s['handles']['left']['paired_samples'] == 50      # one per cycle
     assert 'numpy bulk' in s['handles']['left']['decoded_by']['/left/motor/joint_states']
 
 
@@ -405,7 +405,7 @@ def test_sqlite3_bag_through_rosbags(tmp_path, geometry, session):
     code, text = run(['replay', str(folder), '--out', str(tmp_path / 'r'), '--no-figures'])
     assert code == 0, text
     s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
-    assert s['handles']['left']['paired_samples'] > 700
+    assert s['handles']['left']['paired_samples'] > 380
     shutil.rmtree(folder)
 
 
@@ -437,7 +437,7 @@ def test_topics_without_a_decodable_schema_are_listed_not_fatal(tmp_path, geomet
     assert s['topic_types']['/raw_blob'] == '(no schema)'
     assert s['topic_types']['/node/get_parameters/_service_event'] == \
         'rcl_interfaces/srv/GetParameters_Event'
-    assert s['handles']['left']['paired_samples'] == 59
+    assert s['handles']['left']['paired_samples'] == 30
 
 
 def test_a_valid_but_empty_bag(tmp_path, capsys):
@@ -476,7 +476,7 @@ def test_time_window(session, tmp_path):
     s = json.loads((tmp_path / 'w' / 'summary.json').read_text())
     t = np.load(tmp_path / 'w' / 'samples.npz')['left_t_ns']
     assert t.min() >= T0_NS + 0.5e9 - 1e6 and t.max() <= T0_NS + 1.0e9 + 1e6
-    assert 150 < s['handles']['left']['paired_samples'] < 210      # ~0.5 s x 2 x 200 Hz
+    assert 90 < s['handles']['left']['paired_samples'] < 110       # ~0.5 s x 200 Hz
 
 
 def test_time_below_and_coverage_by_hand(geometry):
@@ -506,7 +506,7 @@ def test_synthetic_bag_command_writes_a_session_replay_reads(tmp_path):
     s = json.loads((tmp_path / 'r' / 'summary.json').read_text())
     assert s['messages_read_per_topic']['/right/encoder/joint_states'] == 100
     assert s['handles']['right']['rejected'] == {'non_finite_position': 4}
-    assert s['handles']['left']['paired_samples'] > 150
+    assert s['handles']['left']['paired_samples'] > 90
     code, _ = run(['synthetic-bag', str(tmp_path / 'nope' / 'x.mcap')])
     assert code == EXIT_INPUT
 

@@ -12,10 +12,12 @@ import time
 from sinaflex_master_analysis.cli.common import (EXIT_DAMAGED, InputError, output_folder, progress,
                                                  sigterm_as_interrupt)
 from sinaflex_master_analysis.replay.options import (DEFAULT_BASE_FRAME, DEFAULT_MAX_SKEW_S,
-                                                     INDEX_CHOICES, OptionsError, ReplayOptions)
+                                                     DEFAULT_PAIRING_POLICY,
+                                                     DEFAULT_PAIRING_TIMEOUT_S, INDEX_CHOICES,
+                                                     REPLAY_POLICIES, OptionsError,
+                                                     ReplayOptions)
 from sinaflex_master_kinematics.core.geometry import GeometryError, load_geometry
 from sinaflex_master_kinematics.core.kinematics import HandleModel
-from sinaflex_master_kinematics.core.pairing import POLICIES
 
 
 def register(sub):
@@ -44,8 +46,8 @@ def register(sub):
                          '(default %(default)s)')
     rp.add_argument('--start', type=float, metavar='S', help='from S seconds into the bag')
     rp.add_argument('--end', type=float, metavar='S', help='up to S seconds into the bag')
-    rp.add_argument('--pairing-policy', default=None, choices=POLICIES[:3],
-                    help='as the node\'s pairing_policy (default: the node\'s default)')
+    rp.add_argument('--pairing-policy', default=DEFAULT_PAIRING_POLICY, choices=REPLAY_POLICIES,
+                    help='as the node\'s pairing_policy (default %(default)s, the node\'s)')
     rp.add_argument('--max-skew', type=float, default=DEFAULT_MAX_SKEW_S, metavar='S',
                     help='as the node\'s max_skew_s (default %(default)s)')
     rp.add_argument('--warning-index', default='translational', choices=INDEX_CHOICES)
@@ -100,7 +102,6 @@ def replay_bag(bag, out_dir, options=None, out=None):
                                                           read_bag, run_per_handle)
     from sinaflex_master_analysis.reports.replay import (SamplesCsv, coverage, stats, time_below,
                                                          write_report, write_samples_npz)
-    from sinaflex_master_kinematics.core.pairing import HandlePairer
     t_start = time.perf_counter()
     try:
         opts = (options or ReplayOptions()).checked()
@@ -116,7 +117,7 @@ def replay_bag(bag, out_dir, options=None, out=None):
             raise InputError(f'--handle {h!r}: not in the geometry '
                              f'({", ".join(geometry.handles)})')
     motor, encoder = opts.motor_topics, opts.encoder_topics
-    policy = opts.pairing_policy or HandlePairer().policy
+    policy = opts.pairing_policy
     wanted = [t for h in handles for t in (motor[h], encoder[h])]
     kin_topics = {h: f'/{h}/kinematics' for h in handles}
     if opts.write_bag:
@@ -155,7 +156,8 @@ def replay_bag(bag, out_dir, options=None, out=None):
         h = handles[k]
         paired, rejected, noted = pair_handle(models[h], collector.data[motor[h]],
                                               collector.data[encoder[h]], policy,
-                                              max_skew_ns, start_ns, end_ns)
+                                              max_skew_ns, start_ns, end_ns,
+                                              int(round(DEFAULT_PAIRING_TIMEOUT_S * 1e9)))
         return compute_handle(models[h], paired, rejected, noted)
     with gc_paused():
         results = dict(zip(handles, run_per_handle(replay_one, len(handles))))

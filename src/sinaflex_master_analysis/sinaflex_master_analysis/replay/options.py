@@ -18,10 +18,14 @@ from sinaflex_master_kinematics.core.pairing import POLICIES
 
 INDEX_CHOICES = ('manipulability', 'translational', 'rotational')
 HANDLES = ('left', 'right')
-# The node's defaults (its parameter table); a recording made with other values is replayed
-# by passing them here.
+# The node's defaults (its parameter table, ros/node_parameters.py, which the analysis may not
+# import; test_bags checks that these equal it). A recording made with other values is
+# replayed by passing them here.
 DEFAULT_BASE_FRAME = 'console_base'
 DEFAULT_MAX_SKEW_S = 0.02
+DEFAULT_PAIRING_POLICY = 'cycle'
+DEFAULT_PAIRING_TIMEOUT_S = 0.005
+REPLAY_POLICIES = tuple(p for p in POLICIES if p != 'timer')   # timer needs the node's clock
 DEFAULT_MAX_CHUNK_BYTES = 1 << 30
 _NAME_TOKEN = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
 
@@ -87,7 +91,7 @@ class ReplayOptions:
     geometry: Optional[str] = None
     start_s: Optional[float] = None
     end_s: Optional[float] = None
-    pairing_policy: Optional[str] = None      # None: the node's default policy
+    pairing_policy: str = DEFAULT_PAIRING_POLICY
     max_skew_s: float = DEFAULT_MAX_SKEW_S
     warning_index: str = 'translational'
     warning_threshold: float = 0.10
@@ -122,8 +126,9 @@ class ReplayOptions:
             raise OptionsError(f'--start {start:g} --end {end:g}: the end must come after '
                                f'the start')
         skew = _finite_non_negative(self.max_skew_s, '--max-skew')
-        if self.pairing_policy is not None and self.pairing_policy not in POLICIES:
-            raise OptionsError(f'--pairing-policy {self.pairing_policy!r}: one of {POLICIES}')
+        if self.pairing_policy not in REPLAY_POLICIES:
+            raise OptionsError(f'--pairing-policy {self.pairing_policy!r}: one of '
+                               f'{REPLAY_POLICIES}')
         if self.warning_index not in INDEX_CHOICES:
             raise OptionsError(f'--warning-index {self.warning_index!r}: one of '
                                f'{INDEX_CHOICES}')

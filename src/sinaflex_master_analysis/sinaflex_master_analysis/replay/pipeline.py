@@ -373,8 +373,27 @@ def gc_paused():
             gc.enable()
 
 
+def _cycle_offer(pairer):
+    """
+    Offer samples as the node does under the cycle policy, its timer driven by log time.
+
+    The node's timer expires a sample whose partner has not come within the timeout; in a
+    replay that is checked at each next sample's log time (nothing else happens in
+    between). Returns a function (sample, log time) -> (expired output, output) or None.
+    """
+    timeout, expire, offer = pairer.timeout_ns, pairer.expire, pairer.offer
+
+    def one(sample, now_ns):
+        late = None
+        if pairer.pending is not None and now_ns - pairer.pending_since_ns > timeout:
+            late = expire(now_ns)
+        out = offer(sample, now_ns)
+        return None if late is None and out is None else (late, out)
+    return one
+
+
 def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy, max_skew_ns,
-                start_ns=None, end_ns=None):
+                start_ns=None, end_ns=None, timeout_ns=5_000_000):
     """
     Feed one handle's samples, in log-time order, through the node's rules and HandlePairer.
 
@@ -411,20 +430,28 @@ def pair_handle(model: HandleModel, motor: TopicData, encoder: TopicData, policy
     for s, table in enumerate(tables):
         here = seq_stream == s
         valid[here] = table[4][seq_row[here]]
+    times = lt[order][valid].tolist()
     seq_stream, seq_row = seq_stream[valid].tolist(), seq_row[valid].tolist()
-    pairer = HandlePairer(policy if policy != 'timer' else 'on_any', max_skew_ns)
+    pairer = HandlePairer(policy, max_skew_ns, timeout_ns=timeout_ns)
     # Every stream's samples built by map, then offered by map in log-time order: no Python
     # loop of our own around the node's pairer (the replay's largest per-message cost).
     by_stream = [list(map(new_stream_sample,
                           zip(repeat(name), stamps, joints, notes, repeat(()), repeat(()))))
                  for name, stamps, joints, notes, _ in tables]
+    offer = _cycle_offer(pairer) if policy == 'cycle' else pairer.offer
     # Compact columns instead of a million PairedSample objects (~300 B each), in blocks.
     paired = PairedColumns()
     block = 65536
     for k in range(0, len(seq_row), block):
         ordered = [by_stream[s][i] for s, i in zip(seq_stream[k:k + block],
                                                    seq_row[k:k + block])]
-        results = list(filter(None, map(pairer.offer, ordered)))
+        results = list(filter(None, map(offer, ordered, times[k:k + block])))
+        if policy == 'cycle':
+            results = [r for pair in results for r in pair if r is not None]
+        if k + block >= len(seq_row) and policy == 'cycle':
+            last = pairer.expire(1 << 62)           # the last sample still waiting
+            if last is not None:
+                results.append(last)
         rejected.update(r.reason for r in results if type(r) is Rejection)
         paired.extend([r for r in results if type(r) is PairedSample])
     if pairer.resets:
