@@ -146,6 +146,20 @@ def _children(pid):
     return [int(p) for p in out.split()]
 
 
+def _open_files(pids):
+    out = []
+    for pid in pids:
+        try:
+            for fd in os.listdir(f'/proc/{pid}/fd'):
+                try:
+                    out.append(os.readlink(f'/proc/{pid}/fd/{fd}'))
+                except OSError:
+                    pass
+        except OSError:
+            pass
+    return out
+
+
 def _alive(pid):
     try:
         with open(f'/proc/{pid}/stat') as f:
@@ -164,7 +178,6 @@ def long_bag(tmp_path_factory):
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_a_killed_replay_leaves_no_worker_and_nothing_in_shm(long_bag, tmp_path, sig):
-    shm_before = set(os.listdir('/dev/shm')) if os.path.isdir('/dev/shm') else set()
     proc = subprocess.Popen([sys.executable, '-c', 'import sys; from sinaflex_master_analysis.'
                              'cli import main; sys.exit(main())', 'replay', str(long_bag),
                              '--out', str(tmp_path / 'r'), '--no-figures'],
@@ -176,6 +189,10 @@ def test_a_killed_replay_leaves_no_worker_and_nothing_in_shm(long_bag, tmp_path,
             break
         time.sleep(0.005)
     assert len(workers) >= 2, 'the replay never forked its workers'
+    # Nothing of the replay lives in /dev/shm: the results come back through anonymous
+    # memory files. (Other users' files there are none of this test's business.)
+    opened = _open_files([proc.pid] + workers)
+    assert not [f for f in opened if f.startswith('/dev/shm')], opened
     proc.send_signal(sig)
     proc.wait(timeout=30)
     err = proc.stderr.read().decode()
@@ -184,6 +201,4 @@ def test_a_killed_replay_leaves_no_worker_and_nothing_in_shm(long_bag, tmp_path,
     while any(_alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.02)
     assert not [w for w in workers if _alive(w)]
-    shm_after = set(os.listdir('/dev/shm')) if os.path.isdir('/dev/shm') else set()
-    assert not [f for f in shm_after - shm_before if 'sinaflex' in f]
     assert not (tmp_path / 'r' / 'summary.json').exists()
