@@ -39,8 +39,7 @@ ALLOWED = {
 
 # Imports that break the rules today, each with the issue that removes it. The test fails when
 # one of them is gone (then delete its line) as well as when a new one appears.
-KNOWN_VIOLATIONS = {
-}
+KNOWN_VIOLATIONS = set()
 
 
 def _modules():
