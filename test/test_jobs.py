@@ -7,8 +7,6 @@ import signal
 
 import pytest
 
-from dask_harness import dask_cluster
-
 from sinaflex_master_analysis.cli import main
 from sinaflex_master_analysis.jobs.cluster import open_client, run_tasks
 from sinaflex_master_analysis.jobs.study import run_study
@@ -18,12 +16,6 @@ from sinaflex_master_kinematics.core.geometry import load_geometry
 
 GRID = ['--grid', '3', '5', '5', '4', '4']
 VARY = ['--vary', 'links.upper_arm_length_m=0.15:0.25:3', '--vary', 'links.r_ee_m=0.08:0.12:2']
-
-
-@pytest.fixture(scope='module')
-def cluster(tmp_path_factory):
-    with dask_cluster(tmp_path_factory.mktemp('dask')) as c:
-        yield c
 
 
 def run(argv):
@@ -74,8 +66,10 @@ def test_environment_variable_selects_the_scheduler(cluster, tmp_path, monkeypat
 
 
 def test_unreachable_scheduler_is_one_line(tmp_path, capsys):
-    code, _ = run(['study', '--vary', 'links.r_ee_m=0.08:0.12:2', *GRID,
-                   '--scheduler', 'tcp://127.0.0.1:9', '--out', str(tmp_path)])
+    import dask
+    with dask.config.set({'distributed.comm.timeouts.connect': '1s'}):
+        code, _ = run(['study', '--vary', 'links.r_ee_m=0.08:0.12:2', *GRID,
+                       '--scheduler', 'tcp://127.0.0.1:9', '--out', str(tmp_path)])
     err = capsys.readouterr().err
     assert code == 3 and 'cannot reach the Dask scheduler' in err
     assert len(err.strip().splitlines()) == 1 and 'Traceback' not in err

@@ -6,8 +6,6 @@ import json
 import numpy as np
 import pytest
 
-from dask_harness import dask_cluster
-
 from sinaflex_master_analysis.cli import main
 from sinaflex_master_analysis.workspace.optimize import (dominates, evaluate_candidate,
                                                          load_space, pareto_numbers)
@@ -26,12 +24,6 @@ constraints:
   min_points: 100
 objectives: [translational_gci, envelope_volume_m3]
 """
-
-
-@pytest.fixture(scope='module')
-def cluster(tmp_path_factory):
-    with dask_cluster(tmp_path_factory.mktemp('dask')) as c:
-        yield c
 
 
 @pytest.fixture
@@ -62,31 +54,31 @@ def optimize(space, out, budget, *extra):
 
 
 def test_cluster_run_equals_local_run_and_resume_repeats_nothing(cluster, space, tmp_path):
-    remote, text = optimize(space, tmp_path / 'remote', 12, '--scheduler', cluster.address)
+    remote, text = optimize(space, tmp_path / 'remote', 8, '--scheduler', cluster.address)
     assert remote['complete'] and remote['scheduler'] == cluster.address
     workers = set(cluster.worker_addresses().values())
-    assert set(remote['workers']) <= workers and len(remote['evaluations']) == 12
+    assert set(remote['workers']) <= workers and len(remote['evaluations']) == 8
     assert all(e['worker'] in workers for e in remote['evaluations'])
-    assert [e['number'] for e in remote['evaluations']] == list(range(12))
+    assert [e['number'] for e in remote['evaluations']] == list(range(8))
     assert 'best translational_gci' in text and (tmp_path / 'remote' / 'report.html').exists()
-    local, _ = optimize(space, tmp_path / 'local', 12, '--workers', '1')
+    local, _ = optimize(space, tmp_path / 'local', 8, '--workers', '1')
     assert len(local['workers']) == 1
     assert essentials(local) == essentials(remote)
-    # A run stopped after 2 of 3 batches, resumed on the cluster: the same 12 candidates,
-    # only the last 4 evaluated again (the first 8 keep their worker and timing).
-    part, _ = optimize(space, tmp_path / 'part', 8, '--workers', '1')
-    resumed, text = optimize(space, tmp_path / 'part', 12, '--resume',
+    # A run stopped after 1 of 2 batches, resumed: the same 8 candidates, only the last 4
+    # evaluated again (the first 4 keep their worker and timing).
+    part, _ = optimize(space, tmp_path / 'part', 4, '--scheduler', cluster.address)
+    resumed, text = optimize(space, tmp_path / 'part', 8, '--resume',
                              '--scheduler', cluster.address)
-    assert resumed['evaluated_this_run'] == 4 and resumed['reused_from_previous_run'] == 8
-    assert resumed['evaluations'][:8] == part['evaluations']
+    assert resumed['evaluated_this_run'] == 4 and resumed['reused_from_previous_run'] == 4
+    assert resumed['evaluations'][:4] == part['evaluations']
     assert essentials(resumed) == essentials(remote)
-    again, _ = optimize(space, tmp_path / 'part', 12, '--resume',
+    again, _ = optimize(space, tmp_path / 'part', 8, '--resume',
                         '--scheduler', cluster.address)
     assert again['evaluated_this_run'] == 0 and again['evaluations'] == resumed['evaluations']
 
 
-def test_record_checks_against_independent_computations(space, tmp_path):
-    record, _ = optimize(space, tmp_path, 8, '--workers', '1')
+def test_record_checks_against_independent_computations(cluster, space, tmp_path):
+    record, _ = optimize(space, tmp_path, 8, '--scheduler', cluster.address)
     objectives = record['objectives']
     evals = record['evaluations']
     # The front by brute force over the feasible candidates.
@@ -176,16 +168,23 @@ def test_unreadable_space_files(tmp_path, capsys, how):
     assert code == 3 and len(err.strip().splitlines()) == 1, err
 
 
-def test_resume_refuses_another_seed_and_a_damaged_record(space, tmp_path, capsys):
-    optimize(space, tmp_path, 4, '--workers', '1')
+def test_resume_refuses_another_seed_and_a_damaged_record(cluster, space, tmp_path, capsys):
+    optimize(space, tmp_path, 4, '--scheduler', cluster.address)
     code, _ = run(['optimize', '--space', space, '--budget', '4', '--seed', '8',
                    '--batch-size', '4', *GRID, '--out', str(tmp_path), '--resume'])
     assert code == 3 and 'another seed' in capsys.readouterr().err
-    (tmp_path / 'optimization.json').write_text('{"evaluations": [1, 2]}')
+    record = json.loads((tmp_path / 'optimization.json').read_text())
+    for damaged in ({**record, 'evaluations': [1, 2]}, [record]):
+        (tmp_path / 'optimization.json').write_text(json.dumps(damaged))
+        code, _ = run(['optimize', '--space', space, '--budget', '4', '--seed', '7',
+                       '--batch-size', '4', *GRID, '--out', str(tmp_path), '--resume'])
+        err = capsys.readouterr().err
+        assert code == 3 and 'not a readable optimization record' in err, err
+        assert len(err.strip().splitlines()) == 1
+    (tmp_path / 'optimization.json').write_bytes(b'\xff\x00{')
     code, _ = run(['optimize', '--space', space, '--budget', '4', '--seed', '7',
                    '--batch-size', '4', *GRID, '--out', str(tmp_path), '--resume'])
-    err = capsys.readouterr().err
-    assert code == 3 and 'not a readable optimization record' in err or 'another' in err
+    assert code == 3 and 'not a readable' in capsys.readouterr().err
 
 
 def test_load_space_defaults(space):

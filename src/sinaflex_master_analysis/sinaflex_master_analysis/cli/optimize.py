@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import math
 import os
 
 from sinaflex_master_analysis.cli.cluster import add_cluster_options, check_grid, open_cluster
@@ -93,14 +94,33 @@ def _previous(out_dir, record):
                 raise InputError(f'--resume: {path} was made with another {key} '
                                  f'({old.get(key)!r}, now {record[key]!r}); use a fresh --out')
         evaluations = old['evaluations']
-        for e in evaluations:
-            if not (isinstance(e, dict) and isinstance(e.get('number'), int)
-                    and isinstance(e.get('parameters'), dict) and 'error' in e):
-                raise ValueError('an evaluation without number, parameters or error')
-        return evaluations, old.get('default')
+        for k, e in enumerate(evaluations):
+            _check_evaluation(e, k, record['objectives'])
+        default = old.get('default')
+        if default is not None:
+            _check_evaluation({**default, 'number': -1}, -1, record['objectives'])
+        return evaluations, default
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(f'--resume: {path} is not a readable optimization record '
                          f'({exc})') from None
+
+
+def _number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_evaluation(e, k, objectives):
+    # What the search tells optuna again on resume: anything else is a damaged record.
+    if not (isinstance(e, dict) and e.get('number') == k
+            and isinstance(e.get('parameters'), dict) and 'error' in e):
+        raise ValueError(f'evaluation {k}: no number {k}, parameters or error')
+    if e['error'] is None:
+        obj, cons = e.get('objectives'), e.get('constraints')
+        if not (isinstance(obj, dict) and all(_number(obj.get(n)) for n in objectives)
+                and isinstance(cons, dict) and all(_number(v) for v in cons.values())
+                and all(_number(v) for v in e['parameters'].values())):
+            raise ValueError(f'evaluation {k}: objectives, constraints or parameters are '
+                             f'not numbers')
 
 
 def run(args, out):

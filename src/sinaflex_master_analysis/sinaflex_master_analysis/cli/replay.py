@@ -9,8 +9,10 @@ import os
 import sys
 import time
 
+from sinaflex_master_analysis.cli.cluster import add_cluster_options
 from sinaflex_master_analysis.cli.common import (EXIT_DAMAGED, InputError, output_folder, progress,
                                                  sigterm_as_interrupt)
+from sinaflex_master_analysis.cli.fleet import expand_bags, run_fleet
 from sinaflex_master_analysis.replay.options import (DEFAULT_BASE_FRAME, DEFAULT_MAX_SKEW_S,
                                                      DEFAULT_PAIRING_POLICY,
                                                      DEFAULT_PAIRING_TIMEOUT_S, INDEX_CHOICES,
@@ -28,7 +30,11 @@ def register(sub):
                                     'summary.json, samples.csv/npz, figures and report.html. '
                                     'Exit 4 when the bag is damaged (the report covers '
                                     'everything that could be read).')
-    rp.add_argument('bag', help='a rosbag2 folder (metadata.yaml), an .mcap file or a .db3')
+    rp.add_argument('bag', nargs='+',
+                    help='a rosbag2 folder (metadata.yaml), an .mcap file or a .db3; several '
+                         'bags, a folder of bags or a glob: a fleet replay, one task per bag '
+                         'on a Dask cluster, each into --out/<bag name>/, compared in '
+                         '--out/fleet.json and report.html')
     rp.add_argument('--handle', default='left,right', help='handles (default left,right)')
     rp.add_argument('--motor-topic', action='append', metavar='H=TOPIC',
                     help='motor JointState topic of handle H (default /H/motor/joint_states;'
@@ -55,6 +61,7 @@ def register(sub):
     rp.add_argument('--no-figures', action='store_true')
     rp.add_argument('--no-interactive', action='store_true',
                     help='report.html without the interactive (plotly) views')
+    add_cluster_options(rp)
     rp.set_defaults(func=run)
 
 
@@ -73,8 +80,11 @@ def options_from_args(args):
 
 def run(args, out):
     """Run the ``replay`` subcommand."""
+    bags, fleet = expand_bags(args.bag)
+    if fleet:
+        return run_fleet(args, bags, options_from_args(args), out)
     with sigterm_as_interrupt():
-        summary = replay_bag(args.bag, args.out, options_from_args(args), out=out)
+        summary = replay_bag(bags[0], args.out, options_from_args(args), out=out)
     damage = summary.get('damage')
     if damage:
         print(f"sinaflex-workspace: the bag is damaged: {len(damage['ranges'])} damaged "
