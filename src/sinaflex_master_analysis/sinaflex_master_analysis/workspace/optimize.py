@@ -35,12 +35,14 @@ OBJECTIVES = {
     'fraction_above_0_44': 'fraction of grid points whose translational index exceeds 0.44',
     'worst_index': 'lowest translational index over the grid (the worst pose)',
     'envelope_volume_m3': 'volume of the EE envelope box [m^3]',
+    'paper_match': 'minus the distance of GCI, fraction above 0.44, largest index and '
+                   'envelope from the paper\'s (0 = a perfect match; tools/tune_geometry.py)',
 }
 DEFAULT_OBJECTIVES = ('translational_gci', 'envelope_volume_m3')
 PAPER_ENVELOPE_MM = (574.0, 484.0, 560.0)
 PAPER = {'translational_gci': 0.44, 'fraction_above_0_44': 0.5, 'worst_index': 0.1,
          'envelope_volume_m3': float(np.prod(PAPER_ENVELOPE_MM)) * 1e-9,
-         'extent_mm': list(PAPER_ENVELOPE_MM)}
+         'paper_match': 0.0, 'extent_mm': list(PAPER_ENVELOPE_MM)}
 # What the links between the shoulder and the RCM add up to: the arm's reach.
 ARM_LINKS = ('upper_arm_length_m', 'forearm_length_m', 'rcm_offset_m')
 MAX_SPACE_BYTES = 1 << 20
@@ -235,14 +237,32 @@ def evaluate_candidate(base_data, parameters, constraints, handle='right',
         objectives = {'translational_gci': stats['gci'],
                       'fraction_above_0_44': stats['fraction_above_0_44'],
                       'worst_index': stats['min'],
-                      'envelope_volume_m3': float(np.prod(extent)) * 1e-9}
+                      'envelope_volume_m3': float(np.prod(extent)) * 1e-9,
+                      'paper_match': -paper_distance(stats, extent)}
     else:
         objectives = {k: 0.0 for k in OBJECTIVES}
+        objectives['paper_match'] = -paper_distance(None, extent)
     cons = constraint_values(constraints, g, n, extent)
     out.update(objectives=objectives, constraints=cons, points=n, extent_mm=extent,
                feasible=all(v <= 0 for v in cons.values()),
                elapsed_s=time.perf_counter() - t0)
     return out
+
+
+def paper_distance(stats, extent_mm):
+    """
+    How far a sweep is from the paper's section IV, as a weighted sum of squares.
+
+    GCI 0.44, at least 53 % above 0.44 (the paper: more than half), the largest index 0.9
+    and the envelope 574 x 484 x 560 mm (relative errors), the weights of the original
+    tune_geometry fit. ``stats`` None (no point) is the worst case of the index terms.
+    """
+    ext = (np.asarray(extent_mm, float) - PAPER_ENVELOPE_MM) / PAPER_ENVELOPE_MM
+    if stats is None:
+        return float(100 * 0.44 ** 2 + 100 * 0.53 ** 2 + 10 * 0.81 + 10 * np.sum(ext ** 2))
+    return float(100 * (stats['gci'] - 0.44) ** 2
+                 + 100 * max(0.0, 0.53 - stats['fraction_above_0_44']) ** 2
+                 + 10 * (stats['max'] - 0.9) ** 2 + 10 * np.sum(ext ** 2))
 
 
 def dominates(a, b):
