@@ -192,3 +192,13 @@ def test_load_space_defaults(space):
     assert list(s.parameters) == ['links.upper_arm_length_m', 'links.forearm_length_m',
                                   'joint_limits_rad.theta2.1', 'joint_limits_rad.theta3.0']
     assert s.constraints['min_points'] == 100 and len(s.sha256) == 64
+
+
+def test_paper_match_is_zero_at_the_paper_and_grows_away_from_it():
+    from sinaflex_master_analysis.workspace.optimize import paper_distance
+    at = {'gci': 0.44, 'fraction_above_0_44': 0.6, 'max': 0.9}
+    assert paper_distance(at, [574, 484, 560]) == 0.0
+    assert paper_distance({**at, 'gci': 0.45}, [574, 484, 560]) == pytest.approx(0.01)
+    assert paper_distance(at, [574 * 1.1, 484, 560]) == pytest.approx(10 * 0.01)
+    e = evaluate_candidate(load_geometry().to_dict(), {}, {}, counts=(3, 5, 5, 4, 4))
+    assert e['objectives']['paper_match'] < 0
