@@ -115,11 +115,27 @@ def tune_malloc():
         pass
 
 
+def one_thread_for_numba():
+    """
+    Run numba's parallel loops on one thread in this worker process.
+
+    A worker is one process with one thread: the cluster parallelises across tasks, and
+    numba's own threads (one per core in every worker) would oversubscribe the cores.
+    """
+    try:
+        import numba
+        if numba.get_num_threads() != 1:
+            numba.set_num_threads(1)
+    except (ImportError, ValueError, RuntimeError):
+        pass
+
+
 def _call(fn, args):
     # Runs on a worker: the result and who computed it (the last attempt, if Dask reran it
     # after a worker died).
     from distributed import get_worker
     tune_malloc()
+    one_thread_for_numba()
     return TaskResult(fn(*args), get_worker().address)
 
 
