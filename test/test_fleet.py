@@ -42,6 +42,10 @@ def without_timings(obj):
 
 
 def test_fleet_equals_single_replays_bag_for_bag(cluster, bags, tmp_path):
+    # Sweeps first (numba's parallel loops) on both workers: a replay forks after them.
+    code, _ = run(['study', '--vary', 'links.r_ee_m=0.08:0.12:6', '--grid', '3', '5', '5', '4',
+                   '4', '--scheduler', cluster.address, '--out', str(tmp_path / 'study')])
+    assert code == 0
     names = ['short', 'long', 'cut']
     singles = {}
     for n in names:
