@@ -19,8 +19,11 @@ MAX_BAGS = 100_000
 
 
 def _is_bag(path):
-    return (os.path.isfile(path) and path.endswith(BAG_SUFFIXES)) or (
-        os.path.isdir(path) and os.path.isfile(os.path.join(path, 'metadata.yaml')))
+    # A folder with any metadata.yaml entry is one bag (a bad metadata.yaml is then that bag's
+    # error, exit 3), never a folder of bags. A lone .db3 needs its metadata.yaml: inside a
+    # folder it is that folder's error, not a fleet of one.
+    return (os.path.isfile(path) and path.endswith('.mcap')) or (
+        os.path.isdir(path) and os.path.lexists(os.path.join(path, 'metadata.yaml')))
 
 
 def expand_bags(items):
@@ -41,11 +44,12 @@ def expand_bags(items):
         elif os.path.isdir(item) and not _is_bag(item):
             inside = sorted(os.path.join(item, n) for n in os.listdir(item)
                             if _is_bag(os.path.join(item, n)))
-            if not inside:
-                raise InputError(f'{item}: neither a rosbag2 folder (no metadata.yaml) nor a '
-                                 f'folder of bags')
-            bags.extend(inside)
-            fleet = True
+            if inside:
+                bags.extend(inside)
+                fleet = True
+            else:
+                # Not a folder of bags: one bag, whose reader says what is wrong with it.
+                bags.append(item)
         else:
             bags.append(item)
         if len(bags) > MAX_BAGS:
