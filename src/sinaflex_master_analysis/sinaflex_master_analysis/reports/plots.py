@@ -121,24 +121,6 @@ def histogram(values, label, gci, path, threshold=0.44):
     return save(fig, path)
 
 
-def study_plot(values, rows, key, path):
-    """GCI, envelope and point count against one varied geometry value."""
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    axes[0].plot(values, [r['gci'] for r in rows], 'o-')
-    axes[0].set_ylabel('GCI')
-    for k, name in enumerate('xyz'):
-        axes[1].plot(values, [r['extent_mm'][k] for r in rows], 'o-', label=name)
-    axes[1].set_ylabel('envelope [mm]')
-    axes[1].legend()
-    axes[2].plot(values, [r['points'] for r in rows], 'o-')
-    axes[2].set_ylabel('points')
-    for ax in axes:
-        ax.set_xlabel(key)
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return save(fig, path)
-
-
 def replay_timeline(series, index_name, threshold, path):
     """
     Draw, per handle, the full-J manipulability and the warning index over time.
