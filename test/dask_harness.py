@@ -2,7 +2,9 @@
 
 Localhost only, random free ports (the scheduler picks one and writes it to a scheduler file),
 no dashboards; every process in its own process group, killed on exit even when a test fails.
-Workers run without a nanny, so killing one really removes it (a nanny would restart it).
+Workers are started as users start them, `dask worker ADDRESS` with its nanny (so a worker is
+a daemonic process); killing one kills its process group, nanny and worker together, so it
+really goes (a nanny alone would restart it).
 """
 
 import contextlib
@@ -52,7 +54,7 @@ class DaskCluster:
 
     def start_worker(self):
         k = len(self.workers)
-        proc = self._start(['worker', self.address, '--nthreads', '1', '--no-nanny',
+        proc = self._start(['worker', self.address, '--nthreads', '1',
                             '--no-dashboard', '--host', '127.0.0.1', '--name', f'w{k}'],
                            f'worker{k}')
         self.workers.append(proc)

@@ -119,7 +119,13 @@ def test_batch_validation_gives_the_same_outcome_as_one_by_one(geometry):
         pos = rng.normal(size=(200, len(names)))
         pos[rng.random(pos.shape) < 0.05] = np.nan
         pos[rng.random(pos.shape) < 0.02] = np.inf
+        # Finite raw values whose joint value overflows (1e308 through a ratio above 1).
+        pos[rng.random(pos.shape) < 0.02] = 1.7e308
         stamps = rng.integers(-2, 10, 200)
+        # Stamps at and beyond the largest sec an output can carry, and negative ones.
+        edge = rng.random(200) < 0.1
+        stamps[edge] = rng.choice([(2**31 - 1) * 10**9, 2**31 * 10**9, -10**9, 10**9 - 1],
+                                  int(edge.sum()))
         joints, reasons, notes = validate_samples(geometry, stream, stamps, names, pos)
         for i in range(200):
             one = validate_sample(geometry, stream, int(stamps[i]), names, pos[i].tolist())

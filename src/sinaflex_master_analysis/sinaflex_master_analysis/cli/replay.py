@@ -158,31 +158,32 @@ def replay_bag(bag, out_dir, options=None, out=None):
         end_ns = t0 + int(round(opts.end_s * 1e9))
     summary_handles = {}
     models = {h: HandleModel.from_geometry(geometry, h) for h in handles}
-    csv = SamplesCsv(out_dir)
+    csv = SamplesCsv(out_dir, fork=opts.handle_processes != 1)
     max_skew_ns = int(round(opts.max_skew_s * 1e9))
 
     def replay_one(k):
-        # Runs in a worker process per handle (see run_per_handle).
+        # Runs in a worker process per handle (see run_per_handle): everything that needs the
+        # compiled core happens here, so the main process never loads it.
         h = handles[k]
         paired, rejected, noted = pair_handle(models[h], collector.data[motor[h]],
                                               collector.data[encoder[h]], policy,
                                               max_skew_ns, start_ns, end_ns,
                                               int(round(DEFAULT_PAIRING_TIMEOUT_S * 1e9)))
-        return compute_handle(models[h], paired, rejected, noted)
-    with gc_paused():
-        results = dict(zip(handles, run_per_handle(replay_one, len(handles))))
-    # The CSV parts are formatted by forked writers while this process goes on (NPZ,
-    # coverage, figures, report); summary.json waits for them.
-    for k, (h, hr) in enumerate(results.items()):
-        csv.start(k, h, hr)
-    for h, hr in results.items():
+        hr = compute_handle(models[h], paired, rejected, noted)
         if collector.kinematics.get(kin_topics[h]):
             hr.recorded_comparison = compare_recorded(
                 models[h], hr, collector.kinematics[kin_topics[h]],
                 collector.kinematics_schema[kin_topics[h]])
+        return hr, coverage(models[h], hr.p_ee_m)
+    with gc_paused():
+        computed = run_per_handle(replay_one, len(handles), opts.handle_processes)
+    results = {h: hr for h, (hr, _) in zip(handles, computed)}
+    # The CSV parts are formatted by forked writers while this process goes on (NPZ,
+    # figures, report); summary.json waits for them.
+    for k, (h, hr) in enumerate(results.items()):
+        csv.start(k, h, hr)
     clouds = {}
-    for h, hr in results.items():
-        cov, clouds[h] = coverage(models[h], hr.p_ee_m)
+    for h, (hr, (cov, clouds[h])) in zip(handles, computed):
         summary_handles[h] = {
             'motor_topic': motor[h], 'encoder_topic': encoder[h],
             'paired_samples': int(len(hr.t_ns)),

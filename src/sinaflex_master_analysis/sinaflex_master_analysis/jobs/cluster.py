@@ -63,10 +63,6 @@ def open_client(scheduler=None, workers=None):
                 raise ClusterError(f'cannot reach the Dask scheduler at {address}: '
                                    f'{exc}') from None
         else:
-            import dask
-            # A fleet task's replay forks a process per handle; daemonic worker processes
-            # may not have children. The nanny still stops its worker when it exits.
-            dask.config.set({'distributed.worker.daemon': False})
             cluster = LocalCluster(n_workers=workers or default_worker_count(),
                                    threads_per_worker=1, processes=True,
                                    dashboard_address='127.0.0.1:0', silence_logs=logging.ERROR)

@@ -1,5 +1,6 @@
 """Fleet replay on the cluster: one task per bag, each writing its own folder."""
 
+import dataclasses
 import os
 
 from sinaflex_master_analysis.jobs.cluster import (client_description, progress_bar, run_tasks,
@@ -29,8 +30,11 @@ def run_fleet(client, replay_fn, sessions, out_root, options):
     Replay every (name, bag) of ``sessions`` into ``out_root/name`` on ``client``.
 
     Returns (rows in the order of ``sessions``, run description: ``scheduler``,
-    ``workers``).
+    ``workers``). Each bag is replayed in its worker's own process (its handles one after
+    the other): the cluster's workers are the parallelism, and a worker under a nanny is a
+    daemonic process, which may not fork.
     """
+    options = dataclasses.replace(options, handle_processes=1)
     tasks = [(f'replay-{k:05d}', (replay_fn, bag, os.path.join(out_root, name), options))
              for k, (name, bag) in enumerate(sessions)]
     with progress_bar(len(tasks), 'fleet replay', 'bag', client) as bar:

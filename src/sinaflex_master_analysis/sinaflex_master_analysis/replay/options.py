@@ -101,6 +101,10 @@ class ReplayOptions:
     progress: bool = True
     max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES
     interactive: bool = True                  # report.html with the plotly views
+    # Processes computing the handles of this replay: None, one per handle up to the cores;
+    # 1 in a fleet task, where the cluster's workers are the parallelism (and a daemonic
+    # worker process may not fork).
+    handle_processes: Optional[int] = None
 
     def checked(self):
         """Return a copy with every value checked and topics resolved (OptionsError)."""
@@ -138,7 +142,11 @@ class ReplayOptions:
             raise OptionsError(f'--base-frame {frame!r}: a frame id without spaces')
         if not (isinstance(self.max_chunk_bytes, int) and self.max_chunk_bytes > 0):
             raise OptionsError(f'max_chunk_bytes {self.max_chunk_bytes!r}: a positive integer')
+        procs = self.handle_processes
+        if procs is not None and not (type(procs) is int and procs >= 1):
+            raise OptionsError(f'handle_processes {procs!r}: None or an integer >= 1')
         return ReplayOptions(handles, topics['motor'], topics['encoder'], self.geometry,
                              start, end, self.pairing_policy, skew, self.warning_index,
                              threshold, bool(self.figures), self.write_bag, frame,
-                             bool(self.progress), self.max_chunk_bytes, bool(self.interactive))
+                             bool(self.progress), self.max_chunk_bytes, bool(self.interactive),
+                             procs)

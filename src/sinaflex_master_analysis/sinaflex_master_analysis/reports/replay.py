@@ -71,11 +71,13 @@ class SamplesCsv:
     Write samples.csv from one part per handle, each formatted by a forked process.
 
     :func:`write_csv_part` runs while the parent writes the NPZ, the figures and the report;
-    ``finish()`` waits and assembles the parts under one header.
+    ``finish()`` waits and assembles the parts under one header. ``fork=False`` writes each
+    part in this process (a fleet task: the cluster's worker, a daemonic process).
     """
 
-    def __init__(self, out_dir):
+    def __init__(self, out_dir, fork=True):
         self.path = os.path.join(out_dir, 'samples.csv')
+        self.fork = fork
         self._procs = []
 
     def part_path(self, k):
@@ -87,7 +89,7 @@ class SamplesCsv:
         import multiprocessing
         if len(hr.t_ns) == 0:
             return
-        if 'fork' not in multiprocessing.get_all_start_methods():
+        if not self.fork or 'fork' not in multiprocessing.get_all_start_methods():
             write_csv_part(self.part_path(k), handle, hr)
             return
         proc = multiprocessing.get_context('fork').Process(

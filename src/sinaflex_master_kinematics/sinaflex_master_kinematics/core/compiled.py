@@ -19,7 +19,15 @@ import hashlib
 import os
 import types
 
+import numba
 from numba import njit
+
+# The replay forks a process per handle and the CSV writers fork again; GNU OpenMP, numba's
+# usual threading layer, kills a child forked after a parallel loop ran in its parent
+# ('fork() called from a process already using GNU OpenMP'). The workqueue layer survives a
+# fork. Chosen before the first parallel loop runs; NUMBA_THREADING_LAYER still overrides.
+if 'NUMBA_THREADING_LAYER' not in os.environ:
+    numba.config.THREADING_LAYER = 'workqueue'
 
 COMPILED_MODULES = ('compiled.py', 'kinematics.py', 'jacobian.py', 'dexterity.py',
                     'evaluation.py')

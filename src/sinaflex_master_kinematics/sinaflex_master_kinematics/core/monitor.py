@@ -22,6 +22,8 @@ from functools import partial
 import math
 from typing import Dict, Mapping, NamedTuple, Optional, Sequence, Tuple
 
+import numpy as np
+
 from sinaflex_master_kinematics.core.geometry import (ENCODER_JOINTS, MOTOR_JOINTS,
                                                       ConsoleGeometry)
 
@@ -200,6 +202,44 @@ class SampleValidator:
                 torques = ()
         return new_stream_sample((self.stream, stamp_ns(sec, nanosec), joints, plan.notes,
                                   rates, torques))
+
+    def check_block(self, stamps_ns, names: Sequence[str], positions):
+        """
+        Return ``check`` of every row of a block of samples that share one name list.
+
+        For the replay's millions of samples: (joints (N, k) [rad], NaN where rejected;
+        reasons, None or a Rejection per row; the accepted rows' notes). The rows that pass
+        the bulk tests (stamp, finiteness) get the transmission as ``check`` computes it, in
+        the same float operations; every other row is decided by ``check`` itself, so each
+        Rejection is ``check``'s own (test_pairing compares the two routes).
+        """
+        stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        n_rows = stamps.size
+        names = tuple(names)
+        pos = np.asarray(positions, dtype=float).reshape(n_rows, -1)
+        joints = np.full((n_rows, len(self.joints)), np.nan)
+        reasons = [None] * n_rows
+        plan = self.plan(names) if len(names) <= self.max_joints and \
+            pos.shape[1] == len(names) else None
+        if type(plan) is _Plan:
+            # divmod's sec: nanosec is then always in range; a zero stamp is stamps == 0.
+            sec = stamps // NS_PER_S
+            values = np.asarray(self._scales) * (pos[:, list(plan.where)]
+                                                 - np.asarray(self._offsets))
+            good = (sec >= 0) & (sec <= SEC_MAX) & (stamps != 0) & \
+                np.isfinite(values).all(axis=1)
+            joints[good] = values[good]
+            undecided = np.flatnonzero(~good).tolist()
+        else:
+            undecided = range(n_rows)
+        for i in undecided:
+            sec, nanosec = divmod(int(stamps[i]), NS_PER_S)
+            out = self.check(sec, nanosec, names, pos[i].tolist())
+            if type(out) is Rejection:
+                reasons[i] = out
+            else:
+                joints[i] = out.joints
+        return joints, reasons, plan.notes if type(plan) is _Plan else ()
 
 
 def within_limits(geometry: ConsoleGeometry, arm_within_limits, gripper_rad):

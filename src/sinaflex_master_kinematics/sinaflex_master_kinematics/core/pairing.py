@@ -64,26 +64,12 @@ def validate_sample(geometry, stream, stamp, names, positions, joint_names=None)
 
 def validate_samples(geometry, stream, stamps_ns, names, positions, joint_names=None):
     """
-    Validate a block of samples that share one name list, one by one.
+    Validate a block of samples that share one name list (``SampleValidator.check_block``).
 
-    Returns (joints (N, k), reasons: None or a Rejection each, notes). Kept for the replay
-    until it calls SampleValidator itself; the rules are SampleValidator.check's.
+    Returns (joints (N, k), reasons: None or a Rejection each, notes).
     """
-    import numpy as np
-    validator = SampleValidator(geometry, stream, joint_names)
-    stamps = np.asarray(stamps_ns, dtype=np.int64)
-    pos = np.asarray(positions, dtype=float).reshape(len(stamps), -1)
-    joints = np.full((len(stamps), len(validator.joints)), np.nan)
-    reasons, notes = [None] * len(stamps), ()
-    names = tuple(names)
-    for i, (t, row) in enumerate(zip(stamps.tolist(), pos.tolist())):
-        sec, nanosec = divmod(t, 1_000_000_000)
-        out = validator.check(sec, nanosec, names, row)
-        if type(out) is Rejection:
-            reasons[i] = out
-        else:
-            joints[i], notes = out.joints, out.notes
-    return joints, reasons, notes
+    return SampleValidator(geometry, stream, joint_names).check_block(stamps_ns, names,
+                                                                      positions)
 
 
 @dataclass
