@@ -22,6 +22,10 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from sinaflex_master_analysis.bag.record_walk import (MESSAGE_HEAD_BYTES, WALK_PAST_END,
+                                                      WALK_SHORT_MESSAGE,
+                                                      WALK_TRUNCATED_HEADER, walk_records)
+
 MAGIC = b'\x89MCAP0\r\n'
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_CHUNK_INDEX, OP_METADATA, OP_DATA_END = 0x08, 0x0C, 0x0F
@@ -423,67 +427,72 @@ class McapScan:
         """
         Read the records of one decompressed chunk (the reader's hot spot).
 
-        The wanted messages are collected as offsets and handed over when the chunk ends, or
-        at the damage (what precedes it is not lost). Messages on undeclared channels are
-        skipped and counted as one damage of the chunk.
+        The compiled walk (bag/record_walk.py) finds every record; the Schema and Channel
+        records are then taken in file order, and the Message records between two of them
+        in bulk, with the channels declared so far. The wanted messages are handed over when
+        the chunk ends, or at the damage (what precedes it is not lost). Messages on
+        undeclared channels are skipped and counted as one damage of the chunk.
         """
-        end, o = len(data), 0
-        unpack_u64, unpack_head = _U64.unpack_from, _MSG_HEAD.unpack_from
-        counts, wanted = self.counts, self._wanted_ids
-        found = []          # (channel id, log time, payload start, payload end), file order
-        keep = found.append
+        chunk = np.frombuffer(data, dtype=np.uint8)
+        ops, starts, ends, cids, log_times, status, bad_op = walk_records(chunk, OP_MESSAGE)
+        found = []          # (channel ids, log times, payload starts, payload ends) arrays
         undeclared = {}
+        others = np.flatnonzero(ops != OP_MESSAGE).tolist()
+        first = 0
         try:
-            while o < end:
-                if o + 9 > end:
-                    raise _Broken(rec_start, 'truncated record header in chunk')
-                op = data[o]
-                b0 = o + 9
-                b1 = b0 + unpack_u64(data, o + 1)[0]
-                if b1 > end:
-                    raise _Broken(rec_start, f'record (opcode 0x{op:02x}) runs past the end '
-                                             f'of the chunk')
-                if op == OP_MESSAGE:
-                    if b1 - b0 < 22:
-                        raise _Broken(rec_start, 'message record shorter than its header')
-                    cid, _, log_time, _ = unpack_head(data, b0)
-                    if cid in wanted:
-                        counts[cid] += 1
-                        keep((cid, log_time, b0 + 22, b1))
-                    elif cid in counts or self._known_channel(cid):
-                        counts[cid] += 1
-                    else:
-                        undeclared[cid] = undeclared.get(cid, 0) + 1
-                elif op != OP_DATA_END:
-                    self._handle(op, data[b0:b1])
-                o = b1
+            for k in others + [len(ops)]:
+                if k > first:
+                    self._messages(cids[first:k], log_times[first:k], starts[first:k],
+                                   ends[first:k], found, undeclared)
+                if k < len(ops) and ops[k] != OP_DATA_END:
+                    self._handle(int(ops[k]), data[starts[k]:ends[k]])
+                first = k + 1
+            if status == WALK_TRUNCATED_HEADER:
+                raise _Broken(rec_start, 'truncated record header in chunk')
+            if status == WALK_PAST_END:
+                raise _Broken(rec_start, f'record (opcode 0x{bad_op:02x}) runs past the end '
+                                         f'of the chunk')
+            if status == WALK_SHORT_MESSAGE:
+                raise _Broken(rec_start, 'message record shorter than its header')
         finally:
             if found:
-                self._deliver(data, found)
+                self._deliver(data, chunk, found)
         if undeclared:
             ids = ', '.join(f'{c} ({n})' for c, n in sorted(undeclared.items()))
             self.damage.append(Damage(rec_start, rec_start, f'messages on undeclared '
                                                             f'channel ids (count): {ids}',
                                       sum(undeclared.values())))
 
-    def _deliver(self, data, found):
+    def _messages(self, cids, log_times, starts, ends, found, undeclared):
+        """Count a run of Message records per channel; keep the wanted ones' offsets."""
+        counts, wanted = self.counts, self._wanted_ids
+        ids, n_per_id = np.unique(cids, return_counts=True)
+        keep = None
+        for cid, n in zip(ids.tolist(), n_per_id.tolist()):
+            if cid in wanted:
+                counts[cid] += n
+                keep = True
+            elif cid in counts or self._known_channel(cid):
+                counts[cid] += n
+            else:
+                undeclared[cid] = undeclared.get(cid, 0) + n
+        if keep:
+            mine = np.isin(cids, [c for c in ids.tolist() if c in wanted])
+            found.append((cids[mine], log_times[mine].astype(np.int64),
+                          starts[mine] + MESSAGE_HEAD_BYTES, ends[mine]))
+
+    def _deliver(self, data, chunk, found):
         wanted = self._wanted_ids
+        cids, log_times, starts, ends = (np.concatenate(column) for column in zip(*found))
         if self.on_batch is None:
             view = memoryview(data)
-            for cid, log_time, a, b in found:
+            for cid, log_time, a, b in zip(cids.tolist(), log_times.tolist(), starts.tolist(),
+                                           ends.tolist()):
                 self.on_message(wanted[cid], log_time, view[a:b])
             return
-        batches = {}
-        for cid, log_time, a, b in found:
-            batch = batches.get(cid)
-            if batch is None:
-                batch = batches[cid] = ([], [], [])
-            batch[0].append(log_time)
-            batch[1].append(a)
-            batch[2].append(b)
-        chunk = np.frombuffer(data, dtype=np.uint8)
-        for cid, (log_times, starts, ends) in batches.items():
-            self.on_batch(wanted[cid], chunk, log_times, starts, ends)
+        for cid in np.unique(cids).tolist():
+            mine = cids == cid
+            self.on_batch(wanted[cid], chunk, log_times[mine], starts[mine], ends[mine])
 
 
 def _merged(damage):

@@ -33,6 +33,7 @@ from sinaflex_master_analysis.bag.joint_states import (JOINT_STATE, JointStateBa
                                                        is_exact_joint_state)
 from sinaflex_master_analysis.bag.layout import resolve_bag
 from sinaflex_master_analysis.bag.mcap_read import MAX_CHUNK_BYTES, BagError, McapScan
+from sinaflex_master_analysis.bag.record_walk import gather_rows
 
 KINEMATICS_TYPE = 'sinaflex_master_msgs/msg/HandleKinematics'
 FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (bounded RAM)
@@ -192,7 +193,7 @@ class _Collector:
         td.delivered += len(starts)
         for length in np.unique(lengths).tolist():
             rows = np.flatnonzero(lengths == length)
-            block = chunk[starts[rows, None] + np.arange(length)]
+            block = gather_rows(chunk, starts[rows], length)
             self.row_blocks[key].append((seq[rows], log_times[rows], block))
         self._pending(key, len(starts))
 

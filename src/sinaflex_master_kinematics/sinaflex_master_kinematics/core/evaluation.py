@@ -199,8 +199,10 @@ def compile_core(geometry=None) -> None:
                                                             quaternion_from_rotation)
     geometry = load_geometry() if geometry is None else geometry
     model = HandleModel.from_geometry(geometry, geometry.handles[0])
-    q = np.full((2, 6), 0.3)
-    for one_or_batch in (q[0], q):
+    from sinaflex_master_kinematics.core.compiled import PARALLEL_MIN
+    q = np.full((PARALLEL_MIN, 6), 0.3)
+    # One configuration, a short batch (the serial loops) and a long one (the prange loops).
+    for one_or_batch in (q[0], q[:2], q):
         evaluate(model, one_or_batch)
         evaluate(model, one_or_batch, keep_jacobians=False, index_point='ee')
         st = forward_kinematics(model, one_or_batch)

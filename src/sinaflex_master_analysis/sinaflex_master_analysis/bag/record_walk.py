@@ -1,0 +1,90 @@
+"""
+Walk the records of one decompressed MCAP chunk (numba-compiled, cached on disk).
+
+A chunk of a 1 kHz recording holds ~5,000 records; walking them one ``struct.unpack`` at a
+time was the reader's largest cost (~1.5 us a record). Each record's length gives the next
+one's offset, so the walk is a sequential loop: compiled, it costs nanoseconds a record. The
+MCAP layout of a record: opcode (u8), body length (u64 LE), body; a Message body starts with
+channel id (u16), sequence (u32), log time (u64), publish time (u64), then the payload.
+``NUMBA_DISABLE_JIT=1`` runs the same loop interpreted.
+"""
+
+from numba import njit
+import numpy as np
+
+WALK_OK = 0
+WALK_TRUNCATED_HEADER = 1       # fewer than 9 bytes left for an opcode and a length
+WALK_PAST_END = 2               # a record's length runs past the end of the chunk
+WALK_SHORT_MESSAGE = 3          # a Message body shorter than its 22-byte header
+MESSAGE_HEAD_BYTES = 22
+
+
+@njit(cache=True)
+def _u64(data, o):
+    value = np.uint64(0)
+    for k in range(8):
+        value |= np.uint64(data[o + k]) << np.uint64(8 * k)
+    return value
+
+
+@njit(cache=True)
+def walk_records(data, op_message):
+    """
+    Return the records of a chunk up to its end or its first malformed record.
+
+    ``data``: the decompressed chunk (uint8 array). Returns (opcodes, body starts, body ends,
+    channel ids, log times [ns], status, opcode at the failure): one entry per well-formed
+    record in file order (channel id and log time are those of Message records, 0 for
+    others); ``status`` is WALK_OK or the reason the walk stopped (the failing record's
+    opcode beside it), everything before it returned.
+    """
+    end = data.size
+    cap = end // 9 + 1
+    ops = np.empty(cap, np.uint8)
+    starts = np.empty(cap, np.int64)
+    ends = np.empty(cap, np.int64)
+    cids = np.zeros(cap, np.int64)
+    log_times = np.zeros(cap, np.uint64)
+    n = 0
+    o = 0
+    status = WALK_OK
+    bad_op = 0
+    while o < end:
+        if o + 9 > end:
+            status = WALK_TRUNCATED_HEADER
+            break
+        op = data[o]
+        length = _u64(data, o + 1)
+        b0 = o + 9
+        if length > np.uint64(end - b0):
+            status, bad_op = WALK_PAST_END, op
+            break
+        b1 = b0 + np.int64(length)
+        if op == op_message:
+            if b1 - b0 < MESSAGE_HEAD_BYTES:
+                status, bad_op = WALK_SHORT_MESSAGE, op
+                break
+            cids[n] = np.int64(data[b0]) | (np.int64(data[b0 + 1]) << 8)
+            log_times[n] = _u64(data, b0 + 6)
+        ops[n] = op
+        starts[n] = b0
+        ends[n] = b1
+        n += 1
+        o = b1
+    return ops[:n], starts[:n], ends[:n], cids[:n], log_times[:n], status, bad_op
+
+
+@njit(cache=True)
+def gather_rows(data, starts, length):
+    """Return the ``length`` bytes at each of ``starts`` as the rows of a (k, length) array."""
+    out = np.empty((starts.size, length), np.uint8)
+    for i in range(starts.size):
+        out[i, :] = data[starts[i]:starts[i] + length]
+    return out
+
+
+def compile_walk() -> None:
+    """Compile (or load from numba's cache) the walk and the gather; scripts/setup calls it."""
+    data = np.zeros(9, np.uint8)
+    walk_records(data, 5)
+    gather_rows(data, np.zeros(1, np.int64), 9)
