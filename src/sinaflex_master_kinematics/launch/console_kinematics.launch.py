@@ -1,4 +1,5 @@
-"""Launch the Sinaflex kinematics node, robot_state_publisher (and optionally the simulator).
+"""
+Launch the Sinaflex kinematics node, robot_state_publisher (and optionally the simulator).
 
     ros2 launch sinaflex_master_kinematics console_kinematics.launch.py
     ros2 launch sinaflex_master_kinematics console_kinematics.launch.py simulator:=true

@@ -1,4 +1,5 @@
-"""``sinaflex-kinematics``: forward kinematics, Jacobians and dexterity from the command line.
+"""
+``sinaflex-kinematics``: forward kinematics, Jacobians and dexterity from the command line.
 
 Examples::
 
@@ -51,7 +52,8 @@ def _matrix(a):
 
 
 def state_to_dict(state: HandleState, i=None, model: HandleModel = None) -> dict:
-    """JSON-ready dict of one configuration of a HandleState (row i of a batch).
+    """
+    JSON-ready dict of one configuration of a HandleState (row i of a batch).
 
     Floats keep full double precision (json writes repr); +inf (a singular condition number)
     becomes null, because JSON has no infinity. With the handle's ``model``, the dict also
@@ -148,7 +150,8 @@ def _is_number(text):
 
 
 def read_batch_csv(path):
-    """Rows of 6 joint values from a CSV file (comma, semicolon or whitespace separated).
+    """
+    Rows of 6 joint values from a CSV file (comma, semicolon or whitespace separated).
 
     A first line that is not numeric is taken as a header; blank lines and '#' comments are
     skipped. Returns an (N, 6) array.
@@ -188,7 +191,7 @@ def _load_model(args):
 
 
 def cmd_fk(args, out):
-    """The ``fk`` subcommand."""
+    """Run the ``fk`` subcommand."""
     model = _load_model(args)
     opts = dict(index_point=args.index_point, characteristic_length_m=args.characteristic_length)
     if args.joints is not None:
@@ -214,7 +217,7 @@ def cmd_fk(args, out):
 
 
 def cmd_poses(args, out):
-    """The ``poses`` subcommand: the named poses of both handles as a table."""
+    """Run the ``poses`` subcommand: print the named poses of both handles as a table."""
     try:
         geometry = load_geometry(args.geometry)
     except GeometryError as exc:
@@ -241,7 +244,7 @@ def cmd_poses(args, out):
 
 
 def cmd_check_geometry(args, out):
-    """The ``check-geometry`` subcommand."""
+    """Run the ``check-geometry`` subcommand."""
     try:
         geometry = load_geometry(args.file)
     except GeometryError as exc:
@@ -252,7 +255,7 @@ def cmd_check_geometry(args, out):
 
 
 def cmd_urdf(args, out):
-    """The ``urdf`` subcommand: the console's URDF, from the geometry the kinematics use."""
+    """Run the ``urdf`` subcommand: write the console's URDF from the kinematics' geometry."""
     try:
         geometry = load_geometry(args.geometry)
     except GeometryError as exc:
@@ -271,7 +274,7 @@ def cmd_urdf(args, out):
 
 
 def build_parser():
-    """The argument parser (exposed for tests and --help)."""
+    """Build the argument parser (exposed for tests and --help)."""
     p = argparse.ArgumentParser(
         prog='sinaflex-kinematics',
         description='Kinematics of the Sinaflex master handles: pose, Jacobian and dexterity '

@@ -9,7 +9,7 @@ from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 @pytest.fixture(scope='session')
 def geometry():
-    """The installed default geometry."""
+    """Return the installed default geometry."""
     return load_geometry()
 
 
@@ -21,5 +21,5 @@ def model(request, geometry):
 
 @pytest.fixture
 def rng():
-    """A seeded generator: failures reproduce."""
+    """Return a seeded generator: failures reproduce."""
     return np.random.default_rng(20261214)

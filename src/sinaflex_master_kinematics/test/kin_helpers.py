@@ -4,7 +4,11 @@ import numpy as np
 
 
 def random_q(rng, n, scale=1.2):
-    """n random configurations spread wider than the joint limits (the formulas do not care)."""
+    """
+    Return n random configurations spread wider than the joint limits.
+
+    The formulas do not care.
+    """
     return rng.uniform(-scale, scale, size=(n, 6)) * np.array([1, 1, 1, 1.5, 1.2, 2.5])
 
 

@@ -22,7 +22,7 @@ def configurations(model, rng, n):
 
 
 def weyl_upper(J):
-    """The caller's upper bound: the largest eigenvalues of the two 3-row blocks, summed."""
+    """Return the caller's upper bound: the largest eigenvalues of the two 3-row blocks, summed."""
     return sum(np.linalg.eigvalsh(b @ b.T)[-1] for b in (J[:3], J[3:]))
 
 

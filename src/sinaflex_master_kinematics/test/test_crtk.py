@@ -1,5 +1,8 @@
-"""The EE twist (core/crtk.py) and the body Jacobian the node publishes, against finite
-differences of the pose."""
+"""
+The EE twist (core/crtk.py) and the body Jacobian the node publishes.
+
+Both are checked against finite differences of the pose.
+"""
 
 import numpy as np
 

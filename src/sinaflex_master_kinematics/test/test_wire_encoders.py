@@ -19,8 +19,12 @@ def stamp(ns):
 
 
 def same_bytes(raw, msg, kind):
-    """Ours equals rclpy's but for padding (Fast DDS leaves it uninitialised, ours is zero)
-    and slack at the end; and rclpy reads ours back as the message."""
+    """
+    Check that ours equals rclpy's but for padding and slack at the end.
+
+    Padding: Fast DDS leaves it uninitialised, ours is zero. And rclpy reads ours back as
+    the message.
+    """
     want = serialize_message(msg)
     assert 0 <= len(want) - len(raw) <= 8
     differ = [i for i in range(len(raw)) if raw[i] != want[i]]

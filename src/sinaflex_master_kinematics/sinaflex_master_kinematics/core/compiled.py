@@ -1,4 +1,5 @@
-"""The core's one compiler setting: numba's njit, cached on disk, with numpy's float rules.
+"""
+The core's one compiler setting: numba's njit, cached on disk, with numpy's float rules.
 
 ``formula`` compiles a scalar function (plain Python over floats and small arrays);
 ``batch`` compiles a loop over such functions with ``prange`` (threads). Both keep their
@@ -55,7 +56,7 @@ _drop_stale_cache()
 
 
 def formula(function):
-    """Compile one scalar formula (numba njit, cached)."""
+    """Compile one scalar formula with numba's njit (cached)."""
     return njit(cache=True, error_model='numpy')(function)
 
 

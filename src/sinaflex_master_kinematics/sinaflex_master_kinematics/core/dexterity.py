@@ -1,4 +1,5 @@
-"""Dexterity indices of a Jacobian (numba-compiled Python; never imports rclpy).
+"""
+Dexterity indices of a Jacobian (numba-compiled Python; never imports rclpy).
 
 Definitions (paper eq 6 and common practice):
 - condition number ``I1 = sigma_max / sigma_min`` (+inf at a singularity),
@@ -149,7 +150,7 @@ def block_inverse_condition(big, small):
 
 @formula
 def det3_block(jac, row, col):
-    """Determinant of the 3x3 block of jac at (row, col)."""
+    """Return the determinant of the 3x3 block of jac at (row, col)."""
     e0, e1, e2 = jac[row, col], jac[row, col + 1], jac[row, col + 2]
     e3, e4, e5 = jac[row + 1, col], jac[row + 1, col + 1], jac[row + 1, col + 2]
     e6, e7, e8 = jac[row + 2, col], jac[row + 2, col + 1], jac[row + 2, col + 2]

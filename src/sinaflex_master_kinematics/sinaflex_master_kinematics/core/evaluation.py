@@ -1,4 +1,5 @@
-"""One pass of forward kinematics, Jacobians and dexterity indices (never imports rclpy).
+"""
+One pass of forward kinematics, Jacobians and dexterity indices (never imports rclpy).
 
 This is the entry point the node, the CLI and the analysis tools call. :func:`state_into` is
 the whole computation for one configuration, plain Python over floats compiled by numba: the

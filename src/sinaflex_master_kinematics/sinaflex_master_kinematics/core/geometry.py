@@ -1,4 +1,5 @@
-"""Load and validate the console's geometry (YAML) into frozen dataclasses.
+"""
+Load and validate the console's geometry (YAML) into frozen dataclasses.
 
 :class:`ConsoleGeometry` holds the console's design values as the YAML gives them (links,
 mounting, limits, transmissions, which handles are mirrored): constant, validated once, shared by
@@ -195,7 +196,7 @@ def _check_keys(table, expected, where):
 
 
 def _number(value, key, positive=False, bound=MAX_LENGTH_M, unit='m'):
-    """A finite float with ``|value| <= bound`` (and ``>= MIN_LENGTH_M`` when positive)."""
+    """Return a finite float with ``|value| <= bound`` (and ``>= MIN_LENGTH_M`` when positive)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         hint = ''
         if isinstance(value, str) and _looks_like_a_number(value):
@@ -338,7 +339,8 @@ def validate_geometry(data, source: Optional[str] = None) -> ConsoleGeometry:
 
 
 def set_value(geometry: ConsoleGeometry, dotted_key: str, value: float) -> ConsoleGeometry:
-    """Return a validated copy with one numeric value changed, addressed as in the YAML.
+    """
+    Return a validated copy with one numeric value changed, addressed as in the YAML.
 
     Examples: ``links.upper_arm_length_m``, ``joint_limits_rad.theta2.1``,
     ``links.shoulder_offset_m.2``. Used by design studies that vary one parameter.

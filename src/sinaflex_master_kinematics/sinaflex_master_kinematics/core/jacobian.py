@@ -1,4 +1,5 @@
-"""Jacobians of one handle (numba-compiled Python; never imports rclpy).
+"""
+Jacobians of one handle (numba-compiled Python; never imports rclpy).
 
 Layout everywhere (paper eq 8): 6x6, rows [vx vy vz wx wy wz] (linear velocity of the reference
 point [m/s], then angular velocity [rad/s]), columns [theta1 theta2 theta3 yaw pitch roll].
@@ -106,7 +107,7 @@ def _shifted(jac, r, out):
 
 
 def _jacobians(model, q, want_ee):
-    """The RCM and (if wanted, else scratch) EE-point Jacobians at q, shape (..., 6, 6)."""
+    """Return the RCM and (if wanted, else scratch) EE-point Jacobians at q, shape (..., 6, 6)."""
     rows, lead = joint_rows(q)
     n = rows.shape[0]
     j_rcm, j_ee = np.empty((n, 6, 6)), np.empty((n, 6, 6))
@@ -174,7 +175,8 @@ def _drx(t):
 
 
 def homogeneous_and_lmatrix(model: HandleModel, q):
-    """``H = [[R_base_ee, p_rcm], [0, 1]]`` and ``L = [dH/dtheta_1 ... dH/dtheta_6]`` (eq 9).
+    """
+    ``H = [[R_base_ee, p_rcm], [0, 1]]`` and ``L = [dH/dtheta_1 ... dH/dtheta_6]`` (eq 9).
 
     Built from the factor chain ``R = Rz(t1) Rx(-t3) Rm Rz(yaw) Rx(pitch) M Rz(roll)`` and
     ``p = p0 + Rz(t1) (L1 Rx(-t2) e_z + (L2 + d) Rx(-t3) e_y)`` by the product rule, with no
@@ -217,7 +219,8 @@ def homogeneous_and_lmatrix(model: HandleModel, q):
 
 
 def jacobian_lmatrix(model: HandleModel, q) -> np.ndarray:
-    """The paper's Jacobian (eqs 8-11) at the RCM, base-frame axes, shape (..., 6, 6).
+    """
+    Return the paper's Jacobian (eqs 8-11) at the RCM, base-frame axes, shape (..., 6, 6).
 
     ``J_v = L p`` takes the translation column of every 4x4 block of L (eq 10);
     ``J_w,i = vee(L_i H^-1)`` reads entries (3,2), (1,3), (2,1) (1-based) of each block (eq 11).

@@ -1,4 +1,5 @@
-"""Forward kinematics of one Sinaflex master handle (numba-compiled Python; never imports rclpy).
+"""
+Forward kinematics of one Sinaflex master handle (numba-compiled Python; never imports rclpy).
 
 Joint vector q = [theta1, theta2, theta3, yaw, pitch, roll] [rad], shape (6,) for one
 configuration or (N, 6) for a batch. Every formula below is written once, as plain Python over
@@ -237,7 +238,7 @@ def pose_of(k, q):
 
 @formula
 def joints_within_limits(k, q):
-    """True if every joint of one configuration lies within its limits."""
+    """Return True if every joint of one configuration lies within its limits."""
     for i in range(6):
         if not (k[LOWER + i] <= q[i] <= k[UPPER + i]):
             return False
@@ -246,7 +247,7 @@ def joints_within_limits(k, q):
 
 @formula
 def joints_interference_free(k, q):
-    """True if the semi-parallelogram's theta2 - theta3 rule holds for one configuration."""
+    """Return True if the semi-parallelogram's theta2 - theta3 rule holds for one configuration."""
     return k[INTERFERENCE] <= q[1] - q[2] <= k[INTERFERENCE + 1]
 
 
@@ -386,7 +387,7 @@ def ee_offset_m(model: HandleModel, R_base_ee) -> np.ndarray:
 
 
 def quaternion_from_rotation(R) -> np.ndarray:
-    """Unit quaternion [x, y, z, w] (w >= 0) of rotation matrices (..., 3, 3)."""
+    """Return the unit quaternion [x, y, z, w] (w >= 0) of rotation matrices (..., 3, 3)."""
     R = np.asarray(R, dtype=float)
     if R.shape == (3, 3):
         return np.array(quaternion_of_rotation(tuple(R.ravel().tolist())))
@@ -419,12 +420,16 @@ def _flags(geometry: ConsoleGeometry, q):
 
 
 def within_limits(geometry: ConsoleGeometry, q):
-    """True where every joint of q (shape (6,) or (N, 6)) lies within its limits (bool)."""
+    """Return True where every joint of q (shape (6,) or (N, 6)) lies within its limits (bool)."""
     return _flags(geometry, q)[0]
 
 
 def interference_free(geometry: ConsoleGeometry, q):
-    """True where the semi-parallelogram's theta2 - theta3 rule holds (bool, shape (...,))."""
+    """
+    Return True where the semi-parallelogram's theta2 - theta3 rule holds.
+
+    The result is bool, shape (...,).
+    """
     return _flags(geometry, q)[1]
 
 

@@ -97,7 +97,7 @@ class _Visual(NamedTuple):
 
 
 def _chain(geometry: ConsoleGeometry) -> List[_Joint]:
-    """The right-handed chain of one handle (docs/kinematics.md: frames and signs)."""
+    """Return the right-handed chain of one handle (docs/kinematics.md: frames and signs)."""
     lim = geometry.joint_limits_rad
     l1, l2 = geometry.upper_arm_length_m, geometry.forearm_length_m
     lo2, hi2 = lim['theta2']

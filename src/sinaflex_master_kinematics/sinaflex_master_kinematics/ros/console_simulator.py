@@ -1,4 +1,5 @@
-"""Console simulator: motor and encoder JointStates of both handles from a smooth trajectory.
+"""
+Console simulator: motor and encoder JointStates of both handles from a smooth trajectory.
 
 Each joint follows a sum of two sines inside its limits (a Lissajous figure, different per
 joint and per handle), so the handle moves smoothly through the workspace. Raw readings go

@@ -1,4 +1,5 @@
-"""ROS message objects <-> plain values, for what is not hand-serialized (wire/encoders.py).
+"""
+ROS message objects <-> plain values, for what is not hand-serialized (wire/encoders.py).
 
 Data flows one way: JointState -> (stamp, names, positions) -> core -> HandleState -> msgs.
 """
@@ -44,7 +45,7 @@ def joint_state_values(msg: JointState):
 
 
 def make_joint_state(stamp_ns: int, names, positions, frame_id: str = '') -> JointState:
-    """A JointState with names and positions (the simulator's output)."""
+    """Make a JointState with names and positions (the simulator's output)."""
     msg = JointState()
     msg.header = Header(stamp=ns_to_stamp(stamp_ns), frame_id=frame_id)
     msg.name = list(names)
@@ -123,7 +124,7 @@ def dexterity(header: Header, handle: str, state: HandleState, near_singular: bo
 
 
 def gripper_joint_state(header: Header, handle: str, gripper_rad: float) -> JointState:
-    """The gripper as a one-joint JointState (CRTK measured_js)."""
+    """Return the gripper as a one-joint JointState (CRTK measured_js)."""
     msg = JointState(header=header)
     msg.name = [f'{handle}_gripper']
     msg.position = [float(gripper_rad)]

@@ -1,4 +1,5 @@
-"""Terminal monitor of the live dexterity topic: a small table refreshed a few times a second.
+"""
+Terminal monitor of the live dexterity topic: a small table refreshed a few times a second.
 
 usage: dexterity_monitor [--duration S] [--handles left,right] [--ros-args ...]
 """
@@ -41,8 +42,11 @@ class DexterityMonitor(Node):
         self.count[handle] += 1
 
     def table(self, elapsed):
-        """The current table as text (``elapsed``: seconds since start; msgs/s is the rate
-        since the previous call)."""
+        """
+        Return the current table as text.
+
+        ``elapsed``: seconds since start; msgs/s is the rate since the previous call.
+        """
         t_prev, counts_prev = self._window
         dt = max(elapsed - t_prev, 1e-9)
         self._window = (elapsed, dict(self.count))

@@ -1,6 +1,8 @@
 """
-The kinematics node's parameters: one table that drives declaration, reading, validation and
-``config/kinematics_node.yaml`` (``parameters_yaml()`` writes it; a test checks the file).
+The kinematics node's parameters, in one table.
+
+The table drives declaration, reading, validation and ``config/kinematics_node.yaml``
+(``parameters_yaml()`` writes it; a test checks the file).
 
 Every parameter has a name, a default (which fixes its type), a description, and a range
 (numbers: (low, high)) or a tuple of choices (strings). Per handle H there are also

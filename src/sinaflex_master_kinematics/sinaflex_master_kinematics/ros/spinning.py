@@ -1,5 +1,8 @@
-"""The spin loop and the run-and-shut-down idiom shared by the package's nodes (rclpy; not
-part of the pure core)."""
+"""
+The spin loop and the run-and-shut-down idiom shared by the package's nodes.
+
+Both use rclpy, so they are not part of the pure core.
+"""
 
 import gc
 import os
@@ -11,7 +14,8 @@ from rclpy.task import Future
 
 
 def spin_until_shutdown(executor, period_s: float = 1.0):
-    """Spin the executor until the context shuts down (Ctrl-C, SIGTERM, shutdown()).
+    """
+    Spin the executor until the context shuts down (Ctrl-C, SIGTERM, shutdown()).
 
     Spins in slices of ``period_s`` rather than with ``spin()``, whose EventsExecutor version
     hangs with the rclpy 7.1.6 wheels; each slice is ``spin_until_future_complete`` on a
@@ -56,7 +60,8 @@ def make_executor(kind: str = 'events', realtime_priority: int = 0, logger=None)
 
 
 def run_node(argv, make_node, make_executor, on_exit=None) -> int:
-    """``rclpy.init``, spin one node until shutdown, clean up (the Jazzy idiom); the exit code.
+    """
+    ``rclpy.init``, spin one node until shutdown, clean up (the Jazzy idiom); the exit code.
 
     Ctrl-C and an external shutdown end it quietly (0). A SystemExit from the node ends it
     with its integer code, or, carrying a message, prints the message and returns 1.

@@ -1,4 +1,5 @@
-"""Per-key throttling of repeated log messages (pure; never imports rclpy).
+"""
+Per-key throttling of repeated log messages (pure; never imports rclpy).
 
 Why not rclpy's ``throttle_duration_sec``: an rclpy logger call costs ~200 us even when the
 throttle then suppresses it (it first inspects the caller's frames and resolves its source
@@ -14,7 +15,8 @@ from typing import Callable, Dict, Hashable
 
 
 class Throttle:
-    """Says whether a message of a key may be logged now: at most once per ``period_s``.
+    """
+    Says whether a message of a key may be logged now: at most once per ``period_s``.
 
     ``clock`` returns seconds (monotonic by default; a test passes its own).
     """
@@ -27,7 +29,7 @@ class Throttle:
         self._last: Dict[Hashable, float] = {}
 
     def ready(self, key: Hashable) -> bool:
-        """True, and the key's period restarts, if its last message is ``period_s`` old."""
+        """Return True, and restart the key's period, if its last message is ``period_s`` old."""
         now = self._clock()
         if now - self._last.get(key, -math.inf) >= self.period_s:
             self._last[key] = now

@@ -1,5 +1,8 @@
-"""The simulated console's motion: a smooth joint trajectory per handle and the raw readings
-its drivers would report (pure Python; no rclpy, so the analysis can write sessions offline).
+"""
+The simulated console's motion.
+
+A smooth joint trajectory per handle and the raw readings its drivers would report (pure
+Python; no rclpy, so the analysis can write sessions offline).
 
 Each joint follows a sum of two sines inside its limits (a Lissajous figure, different per
 joint and per handle), so the handle moves smoothly through the workspace. Raw readings go
@@ -32,9 +35,12 @@ def trajectory(geometry, handle: str, t: float):
 
 
 def driver_readings(geometry, handle: str, t: float):
-    """(motor, encoder) raw readings at time t, as the drivers report them: the trajectory
-    through the inverse of the geometry's transmissions (lists in MOTOR_JOINTS and
-    ENCODER_JOINTS order)."""
+    """
+    Return the (motor, encoder) raw readings at time t, as the drivers report them.
+
+    The readings are the trajectory through the inverse of the geometry's transmissions
+    (lists in MOTOR_JOINTS and ENCODER_JOINTS order).
+    """
     q = trajectory(geometry, handle, t)
     return ([geometry.motor_transmissions[j].to_raw(q[j]) for j in MOTOR_JOINTS],
             [geometry.encoder_transmissions[j].to_raw(q[j]) for j in ENCODER_JOINTS])

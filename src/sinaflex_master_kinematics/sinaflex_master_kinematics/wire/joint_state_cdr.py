@@ -1,4 +1,5 @@
-"""sensor_msgs/JointState in its CDR encoding (pure: struct and numpy; no rclpy).
+"""
+sensor_msgs/JointState in its CDR encoding (pure: struct and numpy; no rclpy).
 
 One decoder for the two readers of raw JointStates: the node's raw subscriptions (a driver
 sends the same names and layout every time, so after the first message only the stamp and
@@ -132,7 +133,8 @@ class JointStateReader:
 
 
 class CdrFields:
-    """The fixed middle of a little-endian CDR payload, built field by field.
+    """
+    The fixed middle of a little-endian CDR payload, built field by field.
 
     ``offset`` is where the fields start in the whole buffer, encapsulation header included
     (``_align`` measures alignment from the end of that header, as the decoder does); each
@@ -152,17 +154,18 @@ class CdrFields:
         self.offset += pad
 
     def string(self, text: str, align_next: int = 4):
-        """A string: uint32 length (with the NUL), the UTF-8 bytes, the NUL."""
+        """Append a string: uint32 length (with the NUL), the UTF-8 bytes, the NUL."""
         raw = text.encode('utf-8') + b'\0'
         self._put(struct.pack('<I', len(raw)) + raw, align_next)
 
     def count(self, n: int, align_next: int = 4):
-        """A sequence length (uint32)."""
+        """Append a sequence length (uint32)."""
         self._put(struct.pack('<I', n), align_next)
 
 
 class JointStateWriter:
-    """Serializes JointStates of fixed joint names and frame id: (stamp, positions) -> CDR.
+    """
+    Serializes JointStates of fixed joint names and frame id: (stamp, positions) -> CDR.
 
     Little-endian CDR as rosidl lays it out: the stamp, the frame id, the names (prepared
     once), the positions (aligned to 8 bytes in the payload), then empty velocity and effort.
@@ -184,7 +187,7 @@ class JointStateWriter:
         self._head = fields.data
 
     def write(self, stamp_ns: int, positions) -> bytes:
-        """The payload of one message (stamp [ns]; positions in the order of ``names``)."""
+        """Return the payload of one message (stamp [ns]; positions in the order of ``names``)."""
         if len(positions) != len(self.names):
             raise ValueError(f'{len(positions)} positions for {len(self.names)} names')
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
