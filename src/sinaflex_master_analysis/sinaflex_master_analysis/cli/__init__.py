@@ -1,4 +1,5 @@
-"""``sinaflex-workspace``: workspace sweeps, design studies and bag replays.
+"""
+``sinaflex-workspace``: workspace sweeps, design studies and bag replays.
 
 One file per verb in this folder; each has ``register(sub)`` (its parser) and ``run(args, out)``.
 
@@ -22,7 +23,7 @@ VERBS = (sweep, study, optimize, replay, synthetic_bag)
 
 
 def build_parser():
-    """The argument parser."""
+    """Build the argument parser."""
     p = argparse.ArgumentParser(prog='sinaflex-workspace',
                                 description='Workspace and dexterity analysis of the Sinaflex '
                                             'master handles.')

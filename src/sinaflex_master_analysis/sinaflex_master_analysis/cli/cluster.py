@@ -28,7 +28,7 @@ def add_cluster_options(p):
 
 
 def open_cluster(args):
-    """The Client context of ``args`` (InputError when the scheduler cannot be reached)."""
+    """Open the Client context of ``args`` (InputError when the scheduler cannot be reached)."""
     from sinaflex_master_analysis.jobs.cluster import open_client
     if args.scheduler is not None and not args.scheduler.strip():
         raise InputError('--scheduler: empty address')
@@ -63,7 +63,7 @@ BYTES_PER_POINT = 200
 
 
 def max_points_in_memory():
-    """The most grid points a sweep can hold in half of this machine's memory."""
+    """Return the most grid points a sweep can hold in half of this machine's memory."""
     try:
         total = os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
     except (ValueError, OSError, AttributeError):

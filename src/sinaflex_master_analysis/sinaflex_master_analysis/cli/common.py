@@ -1,5 +1,8 @@
-"""What every verb of ``sinaflex-workspace`` shares: exit codes, input errors, progress bars,
-the geometry, grid and output-folder arguments."""
+"""
+What every verb of ``sinaflex-workspace`` shares.
+
+Exit codes, input errors, progress bars, the geometry, grid and output-folder arguments.
+"""
 
 import argparse
 import contextlib
@@ -21,7 +24,7 @@ class InputError(Exception):
 
 
 def progress(total, desc, enabled=True, unit='pt'):
-    """A tqdm bar on stderr (shown on a terminal; ``enabled=False`` never shows it)."""
+    """Return a tqdm bar on stderr (shown on a terminal; ``enabled=False`` never shows it)."""
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit=unit, unit_scale=True,
                 disable=None if enabled else True, file=sys.stderr, leave=False)

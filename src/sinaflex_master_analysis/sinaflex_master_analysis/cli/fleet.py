@@ -28,7 +28,7 @@ def _is_bag(path):
 
 def expand_bags(items):
     """
-    The bags the arguments name, in order, and whether they make a fleet.
+    Return the bags the arguments name, in order, and whether they make a fleet.
 
     An argument is a bag (file or rosbag2 folder), a folder of bags, or a glob. One plain bag
     is a single replay; anything else is a fleet.
@@ -65,7 +65,7 @@ def expand_bags(items):
 
 
 def session_names(bags):
-    """A folder name per bag: its file or folder name without the suffix, made unique."""
+    """Return a folder name per bag: its file or folder name without the suffix, made unique."""
     names, used = [], set()
     for b in bags:
         base = os.path.basename(os.path.normpath(b))

@@ -124,7 +124,7 @@ def _check_evaluation(e, k, objectives):
 
 
 def run(args, out):
-    """The ``optimize`` subcommand."""
+    """Run the ``optimize`` subcommand."""
     import optuna
     from sinaflex_master_analysis.jobs.cluster import ClusterError
     from sinaflex_master_analysis.jobs.optimize import run_optimize
@@ -187,7 +187,7 @@ def _value_at(geometry, key):
 
 
 def summary_text(record, out_dir):
-    """What the command prints: counts, the best design beside the default."""
+    """Return what the command prints: counts, the best design beside the default."""
     by_number = {e['number']: e for e in record['evaluations']}
     lines = [f"{len(record['evaluations'])} candidates ({record['evaluated_this_run']} "
              f"evaluated now, {record['reused_from_previous_run']} from the record), "

@@ -22,7 +22,7 @@ def register(sub):
 
 
 def run(args, out):
-    """The ``study`` subcommand."""
+    """Run the ``study`` subcommand."""
     from sinaflex_master_analysis.jobs.cluster import ClusterError
     from sinaflex_master_analysis.jobs.study import run_study
     from sinaflex_master_analysis.reports.study import write_study

@@ -58,7 +58,7 @@ class _Ticking:
 
 
 def run(args, out):
-    """The ``sweep`` subcommand."""
+    """Run the ``sweep`` subcommand."""
     from tqdm import tqdm
     import sys
     from sinaflex_master_analysis.reports.workspace import (REPORT_STEPS, reading_statistics,

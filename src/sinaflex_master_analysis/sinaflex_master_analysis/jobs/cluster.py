@@ -30,7 +30,7 @@ class TaskResult:
 
 
 def scheduler_address(option=None):
-    """The scheduler to connect to: the option, else $DASK_SCHEDULER_ADDRESS, else None."""
+    """Return the scheduler to connect to: the option, else $DASK_SCHEDULER_ADDRESS, else None."""
     return option or os.environ.get(SCHEDULER_ENV) or None
 
 
@@ -84,7 +84,7 @@ def open_client(scheduler=None, workers=None):
 
 
 def client_description(client):
-    """The scheduler's address and the number of workers connected now."""
+    """Return the scheduler's address and the number of workers connected now."""
     info = client.scheduler_info()
     return {'scheduler': info.get('address') or client.scheduler.address,
             'workers_connected': len(info.get('workers', {}))}
@@ -144,7 +144,7 @@ def _call(fn, args):
 
 
 def progress_bar(total, desc, unit, client):
-    """A tqdm bar on stderr counting finished tasks, with the worker count beside it."""
+    """Return a tqdm bar on stderr counting finished tasks, with the worker count beside it."""
     from tqdm import tqdm
     bar = tqdm(total=total, desc=desc, unit=unit, disable=None, file=sys.stderr, leave=False)
     bar.set_postfix(workers=client_description(client)['workers_connected'], refresh=False)

@@ -15,7 +15,7 @@ plt = plots.plt
 
 
 def visited_voxels(out_dir, handle):
-    """The voxel ids a session's EE visited (from its samples.npz), or None without one."""
+    """Return the voxel ids a session's EE visited (from its samples.npz), or None without one."""
     path = os.path.join(out_dir, 'samples.npz')
     try:
         with np.load(path) as npz:

@@ -59,7 +59,7 @@ def pareto_figure(record, path):
 
 
 def convergence_figure(record, path):
-    """The best feasible value of each objective against the number of candidates."""
+    """Plot the best feasible value of each objective against the number of candidates."""
     names = record['objectives']
     fig, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 3.6), squeeze=False)
     for ax, k in zip(axes[0], names):
@@ -82,7 +82,11 @@ def convergence_figure(record, path):
 
 
 def design_rows(record, limit=12):
-    """The table's designs: the best per objective, then the front, beside default and paper."""
+    """
+    Return the table's designs.
+
+    The best per objective, then the front, beside default and paper.
+    """
     by_number = {e['number']: e for e in record['evaluations']}
     chosen = []
     for k, n in record['best'].items():

@@ -50,7 +50,11 @@ def study_grid(keys, rows, field):
 
 
 def study_figure_two(keys, rows, path):
-    """A heat map of the GCI over both varied values; GCI and envelope, a line per second value."""
+    """
+    Plot a heat map of the GCI over both varied values.
+
+    Beside it, GCI and envelope, a line per second value.
+    """
     a, b, gci = study_grid(keys, rows, 'gci')
     _, _, vol = study_grid(keys, rows, lambda r: None if r['points'] == 0 else
                            float(np.prod(r['extent_mm'])) * 1e-6)

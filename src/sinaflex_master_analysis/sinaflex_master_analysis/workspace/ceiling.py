@@ -1,5 +1,7 @@
-"""The ceiling of the full-Jacobian manipulability (why the paper's 0.9 and GCI 0.44 cannot
-come from its own 6x6 Jacobian).
+"""
+The ceiling of the full-Jacobian manipulability.
+
+It shows why the paper's 0.9 and GCI 0.44 cannot come from its own 6x6 Jacobian.
 
 The RCM Jacobian of eq (8) is ``J = [[A, 0], [B, C]]``: A = J_v (3x3), C = the three gimbal
 axes (unit columns), B = the arm's angular columns (theta1, theta3 unit, theta2 zero).
@@ -36,7 +38,11 @@ def _unit(azimuth, elevation):
 
 
 def superset_jacobian(x) -> np.ndarray:
-    """A 6x6 of eq (8)'s structure from 19 numbers: A (9), then 5 unit axes (2 angles each)."""
+    """
+    Build a 6x6 of eq (8)'s structure from 19 numbers.
+
+    The numbers: A (9), then 5 unit axes (2 angles each).
+    """
     J = np.zeros((6, 6))
     J[:3, :3] = np.reshape(x[:9], (3, 3))
     axes = [_unit(x[9 + 2 * k], x[10 + 2 * k]) for k in range(5)]
@@ -55,8 +61,12 @@ def _rotation_vector(w):
 
 
 def handle_jacobian(x, template: HandleModel) -> np.ndarray:
-    """The handle's RCM Jacobian from 9 numbers: theta2, theta3, yaw, pitch,
-    log L1, log (L2 + d) (any length unit) and a rotation vector for ee1_R_0g."""
+    """
+    Return the handle's RCM Jacobian from 9 numbers.
+
+    The numbers: theta2, theta3, yaw, pitch, log L1, log (L2 + d) (any length unit) and a
+    rotation vector for ee1_R_0g.
+    """
     t2, t3, yaw, pitch, log_l1, log_lr = x[:6]
     mount = tuple(_rotation_vector(x[6:9]).ravel())
     model = HandleModel(template.name, template.geometry, False, math.exp(log_l1),
@@ -71,7 +81,8 @@ def inverse_condition(J) -> float:
 
 
 def maximise(family, n_params, starts, rng, maxfev=20000):
-    """Best inverse condition found by Nelder-Mead from ``starts`` seeded random points.
+    """
+    Best inverse condition found by Nelder-Mead from ``starts`` seeded random points.
 
     Returns (best value, its parameters, the value reached from every start).
     """

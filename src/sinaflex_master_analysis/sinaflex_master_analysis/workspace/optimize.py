@@ -79,7 +79,7 @@ def _finite(value, where):
 
 
 def check_objectives(names):
-    """A tuple of known objective names, each once; SpaceError otherwise."""
+    """Return a tuple of known objective names, each once; SpaceError otherwise."""
     if isinstance(names, str) or not isinstance(names, (list, tuple)) or not names:
         raise SpaceError('objectives: expected a non-empty list of names from '
                          + ', '.join(OBJECTIVES))
@@ -191,7 +191,7 @@ def _constraints(table):
 
 
 def candidate_geometry(base, parameters):
-    """The validated geometry with the candidate's values set (GeometryError if invalid)."""
+    """Return the validated geometry with the candidate's values set (GeometryError if invalid)."""
     g = base
     for key, value in parameters.items():
         g = set_value(g, key, float(value))
@@ -290,7 +290,7 @@ def best_numbers(evaluations, objectives):
 
 def sampler_for(objectives, seed, batch_size):
     """
-    The optuna sampler: NSGA-II for several objectives, TPE for one.
+    Return the optuna sampler: NSGA-II for several objectives, TPE for one.
 
     NSGA-II's population is the batch, so each batch is one generation; TPE's constant liar
     spreads the candidates of one batch (asked before any of them is told). Both read the

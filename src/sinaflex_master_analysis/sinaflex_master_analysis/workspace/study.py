@@ -1,4 +1,5 @@
-"""Design study: how GCI, envelope and point count change with one or two geometry values.
+"""
+Design study: how GCI, envelope and point count change with one or two geometry values.
 
 The compute side only: the configurations (validated before anything runs) and the sweep of
 one configuration, a plain function that a worker process calls. jobs/study.py runs them on the
@@ -89,7 +90,7 @@ def evaluate_configuration(geometry_data, handle, counts, index, roll_count=0,
 
 
 def best_row(rows):
-    """The row with the highest GCI among those with points; StudyError when none has any."""
+    """Return the row with the highest GCI of those with points; StudyError when none has any."""
     with_points = [r for r in rows if r['points'] > 0]
     if not with_points:
         raise StudyError('no grid point survives the interference rule in any configuration; '
@@ -98,7 +99,7 @@ def best_row(rows):
 
 
 def format_rows(keys, rows, index):
-    """A plain-text table of the study."""
+    """Format a plain-text table of the study."""
     head = ''.join(f'{k:>28}' for k in keys) + f"{'points':>10}{'GCI ' + index:>22}" \
         + f"{'x mm':>8}{'y mm':>8}{'z mm':>8}"
     lines = [head]

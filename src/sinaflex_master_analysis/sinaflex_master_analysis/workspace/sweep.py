@@ -1,4 +1,5 @@
-"""Synthetic workspace sweep over the joint grid (paper section IV), vectorised and chunked.
+"""
+Synthetic workspace sweep over the joint grid (paper section IV), vectorised and chunked.
 
 The grid spans (theta1, theta2, theta3, yaw, pitch) inside the joint limits (linspace with both
 ends), roll left out by symmetry (or included with ``roll_count``), minus the configurations the
@@ -53,7 +54,7 @@ class SweepGrid:
 
     @property
     def counts(self) -> Tuple[int, ...]:
-        """Number of values per axis (theta1 ... pitch, then roll if included)."""
+        """Return the number of values per axis (theta1 ... pitch, then roll if included)."""
         c = tuple(len(getattr(self, j)) for j in SWEPT_JOINTS)
         return c + ((len(self.roll),) if len(self.roll) else ())
 
@@ -110,15 +111,19 @@ class SweepResult:
 
 
 def valid_pairs(geometry, grid):
-    """(n_theta2, n_theta3) mask of the pairs the interference rule allows (the core's
-    rule, applied to the grid's theta2 x theta3 plane)."""
+    """
+    Return the (n_theta2, n_theta3) mask of the pairs the interference rule allows.
+
+    The core's rule, applied to the grid's theta2 x theta3 plane.
+    """
     q = np.zeros((len(grid.theta2), len(grid.theta3), 6))
     q[..., 1], q[..., 2] = grid.theta2[:, None], grid.theta3[None, :]
     return interference_free(geometry, q)
 
 
 def index_tables(model, grid, characteristic_length_m, points=('rcm', 'ee')):
-    """Every reading per (theta2, theta3, yaw, pitch), computed at theta1 = roll = 0.
+    """
+    Every reading per (theta2, theta3, yaw, pitch), computed at theta1 = roll = 0.
 
     One evaluation per distinct configuration and Jacobian point.
     """
@@ -195,7 +200,8 @@ def grid_positions(model: HandleModel, grid: SweepGrid, chunk: int = 65536):
 def run_sweep(model: HandleModel, grid: SweepGrid, *, characteristic_length_m: float = 1.0,
               chunk: int = 65536, points=('rcm',),
               progress: Optional[Callable[[int], None]] = None) -> SweepResult:
-    """Sweep ``grid`` for one handle; ``progress(n)`` is called as points are done.
+    """
+    Sweep ``grid`` for one handle; ``progress(n)`` is called as points are done.
 
     ``points``: the Jacobian points whose readings are computed: 'rcm' (the paper's, and the
     translational / rotational / Yoshikawa readings) and optionally 'ee' (the EE-point
