@@ -70,7 +70,9 @@ def main(args=None):
     """Console script entry point."""
     argv = sys.argv if args is None else args
     from rclpy.utilities import remove_ros_args
-    ap = argparse.ArgumentParser(prog='dexterity_monitor', description=__doc__.splitlines()[0])
+    # The summary is the docstring's first non-blank line (pep257 D213 puts it on the second).
+    ap = argparse.ArgumentParser(prog='dexterity_monitor',
+                                 description=__doc__.strip().splitlines()[0])
     ap.add_argument('--duration', type=float, default=0.0, help='stop after S seconds')
     ap.add_argument('--handles', default='left,right')
     ap.add_argument('--refresh', type=float, default=0.5, help='table refresh period [s]')
