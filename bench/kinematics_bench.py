@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Benchmark of the kinematics core, with Pinocchio as the anchor.
+"""
+Benchmark of the kinematics core, with Pinocchio as the anchor.
 
 Run by hand, one benchmark at a time on the machine:
   flock /tmp/bench.lock scripts/with-env python bench/kinematics_bench.py [--json]
@@ -119,7 +120,7 @@ def best_of(repeat, fn):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--n', type=int, default=508_200, help='batch size (default 508,200)')
     ap.add_argument('--calls', type=int, default=20_000, help='scalar calls (default 20,000)')
     ap.add_argument('--repeat', type=int, default=5, help='batch and sweep repetitions')

@@ -47,7 +47,7 @@ def rss_mib(pid):
 
 
 def cpu_seconds(pid):
-    """utime + stime of a process [s]."""
+    """Return utime + stime of a process [s]."""
     with open(f'/proc/{pid}/stat') as f:
         fields = f.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
@@ -82,7 +82,7 @@ def host_probe(seconds, period_s=0.01):
 
 
 def probe_times(proc):
-    """The probe's CPU times per work unit [us]."""
+    """Return the probe's CPU times per work unit [us]."""
     out, _ = proc.communicate(timeout=60)
     return np.array([int(x) for x in out.split()]) / 1e3
 
@@ -200,7 +200,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--rate', type=float, default=1000.0, help='Hz per stream (default 1000)')
     ap.add_argument('--duration', type=float, default=30.0, help='seconds (default 30)')
     ap.add_argument('--executor', choices=('single', 'events'), default='events')

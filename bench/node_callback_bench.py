@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
-"""The kinematics node's cost per input message in its own Python (run by hand:
-scripts/with-env python bench/node_callback_bench.py).
+"""
+The kinematics node's cost per input message in its own Python.
+
+Run by hand: scripts/with-env python bench/node_callback_bench.py.
 
 Calls the node's subscription callback directly, in one process, with the serialized
 JointStates the simulator would send (both handles, the four streams interleaved as on the
@@ -30,7 +32,7 @@ from sinaflex_master_kinematics.ros.kinematics_node import KinematicsNode
 
 
 def payloads(geometry, n_ticks, rate_hz=1000.0):
-    """The wire order of n_ticks simulator ticks: (handle, stream, CDR bytes)."""
+    """Return the wire order of n_ticks simulator ticks: (handle, stream, CDR bytes)."""
     out = []
     t0 = time.time_ns()
     for k in range(n_ticks):
@@ -45,7 +47,7 @@ def payloads(geometry, n_ticks, rate_hz=1000.0):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--ticks', type=int, default=5000, help='simulator ticks (4 messages each)')
     ap.add_argument('--all-outputs', action='store_true',
                     help='as if every output topic had a subscriber (default: H/dexterity)')

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Benchmark of the bag replay (run by hand: scripts/with-env python bench/replay_bench.py).
+"""
+Benchmark of the bag replay (run by hand: scripts/with-env python bench/replay_bench.py).
 
 The realistic case by default: a rosbag2 folder as `ros2 bag record -s mcap` leaves it (absolute
 topic names, metadata.yaml, the node's four input topics with velocities and efforts, and the
@@ -41,7 +42,7 @@ def _peak_rss_mib(before):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--messages', type=int, default=1_000_000)
     ap.add_argument('--keep', metavar='DIR', help='keep the bag and reports here')
     ap.add_argument('--no-decoders', action='store_true',

@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """
-Scaling of the Dask jobs: study and fleet replay on 1 vs 2 workers, scheduling overhead,
-and a 1,000-candidate optimisation of 4 parameters.
+Scaling of the Dask jobs.
+
+Study and fleet replay on 1 vs 2 workers, scheduling overhead, and a 1,000-candidate
+optimisation of 4 parameters.
 
 Run by hand (one benchmark at a time on a shared machine):
     flock /tmp/bench.lock scripts/with-env python bench/scale_bench.py [--repeat 2]

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Benchmark of the workspace sweep (run by hand: scripts/with-env python bench/sweep_bench.py).
+"""
+Benchmark of the workspace sweep (run by hand: scripts/with-env python bench/sweep_bench.py).
 
 Each case runs in a fresh process so that its peak memory (max RSS) is its own:
 - compute alone: the default 508,200-point sweep (EE and RCM positions, and the readings of
@@ -44,7 +45,7 @@ def child(cmd):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--repeat', type=int, default=3)
     ap.add_argument('--skip-fine', action='store_true', help='skip the ~5 M-point grid')
     args = ap.parse_args()

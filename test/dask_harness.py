@@ -1,4 +1,5 @@
-"""A real Dask cluster for tests: a ``dask scheduler`` and ``dask worker`` processes.
+"""
+A real Dask cluster for tests: a ``dask scheduler`` and ``dask worker`` processes.
 
 Localhost only, random free ports (the scheduler picks one and writes it to a scheduler file),
 no dashboards; every process in its own process group, killed on exit even when a test fails.
@@ -90,7 +91,7 @@ class DaskCluster:
 
 @contextlib.contextmanager
 def dask_cluster(folder, n_workers=2):
-    """A scheduler and ``n_workers`` one-thread workers, all stopped on exit."""
+    """Start a scheduler and ``n_workers`` one-thread workers, all stopped on exit."""
     cluster = DaskCluster(str(folder))
     try:
         cluster.start_scheduler()

@@ -1,4 +1,5 @@
-"""A test-side ROS participant: publishes driver JointStates, collects the node's outputs.
+"""
+A test-side ROS participant: publishes driver JointStates, collects the node's outputs.
 
 The node under test runs in its own process (``start_node``); this process is the driver and
 the observer, over real rclpy and Fast DDS on a random domain, localhost only.
@@ -35,12 +36,12 @@ MEASURED_CV = {'measured_cv': TwistStamped}
 
 
 def random_domain_id():
-    """A domain id unlikely to collide with other runs (100-199 stays clear of 0)."""
+    """Return a domain id unlikely to collide with other runs (100-199 stays clear of 0)."""
     return random.SystemRandom().randint(100, 199)
 
 
 def ros_env(domain_id):
-    """The environment for child processes on this domain."""
+    """Return the environment for child processes on this domain."""
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                RMW_IMPLEMENTATION='rmw_fastrtps_cpp', PYTHONUNBUFFERED='1')
@@ -141,7 +142,7 @@ class Harness:
         return False
 
     def latest_diagnostics(self, handle):
-        """The newest DiagnosticStatus of a handle as (level, message, {key: value})."""
+        """Return a handle's newest DiagnosticStatus as (level, message, {key: value})."""
         for _, arr in reversed(self.received['diagnostics']):
             for st in arr.status:
                 if st.name.endswith(f'{handle} handle'):

@@ -1,4 +1,5 @@
-"""Who may import whom: the rooms of both Python packages (docs/architecture.md).
+"""
+Who may import whom: the rooms of both Python packages (docs/architecture.md).
 
 Data flows one way: bytes (wire, bag) -> plain values -> core -> values -> messages (ros) or
 files (reports). Every import in every module, at any depth (function-level imports too), is

@@ -1,5 +1,8 @@
-"""Bad input to replay and synthetic-bag: exit 3, one line, no traceback (issue #11 s3); a
-replay killed by SIGINT, SIGTERM or SIGKILL leaves no worker and nothing in /dev/shm."""
+"""
+Bad input to replay and synthetic-bag: exit 3, one line, no traceback (issue #11 s3).
+
+A replay killed by SIGINT, SIGTERM or SIGKILL leaves no worker and nothing in /dev/shm.
+"""
 
 import io
 import os

@@ -1,4 +1,5 @@
-"""Real recordings and written bags, checked with independent readers and writers (issue #11).
+"""
+Real recordings and written bags, checked with independent readers and writers (issue #11).
 
 Bags written by rosbags' rosbag2 Writer (absolute names, MCAP and sqlite3 storage) replay with
 no topic flags; every bag the project writes reads back through rosbags' rosbag2 Reader and
@@ -64,8 +65,12 @@ def _joint_state(ts, stamp_ns, names, positions):
 
 def _rosbags_session(folder, ts, geometry, storage='mcap', seconds=1.0, rate=100.0,
                      glitch=None, extra=()):
-    """A session as `ros2 bag record` stores it, written by rosbags: absolute topic names,
-    the node's four inputs, /rosout, and ``extra`` (topic, type, [(t, payload)])."""
+    """
+    Write a session as `ros2 bag record` stores it, with rosbags.
+
+    Absolute topic names, the node's four inputs, /rosout, and ``extra`` (topic, type,
+    [(t, payload)]).
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     with Writer(Path(folder), version=9, storage_plugin=plugin) as w:
@@ -336,8 +341,11 @@ def test_garbage_over_a_chunk_header_resynchronises_on_the_next_chunk(tmp_path, 
 
 
 def _patch_chunk(path, out, k, patch):
-    """Copy the bag with chunk k's header or records changed by ``patch(header, records)``
-    (uncompressed chunks; the CRC set to 0 = not checked)."""
+    """
+    Copy the bag with chunk k's header or records changed by ``patch(header, records)``.
+
+    Uncompressed chunks; the CRC set to 0 = not checked.
+    """
     data = bytearray(open(path, 'rb').read())
     start, end, _ = _chunks(path)[k]
     b0 = start + 9

@@ -28,7 +28,7 @@ def strip_worker(rows):
 
 
 def direct_rows(grid_counts, varies, index='translational', length=1.0):
-    """The study computed in this process, one configuration after the other (no Dask)."""
+    """Compute the study in this process, one configuration after the other (no Dask)."""
     configs = study_configurations(load_geometry(), [parse_vary(v) for v in varies])
     keys = [parse_vary(v)[0] for v in varies]
     return [{**dict(zip(keys, values)),

@@ -35,7 +35,7 @@ def driver_name(handle, joint):
 
 @pytest.fixture(scope='module')
 def node(tmp_path_factory):
-    """The node on one joint_states input with every joint renamed."""
+    """Start the node on one joint_states input with every joint renamed."""
     domain = random_domain_id()
     log = tmp_path_factory.mktemp('node') / 'kinematics_node.log'
     names = [a for h in ('left', 'right') for j in JOINTS

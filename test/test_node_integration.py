@@ -293,8 +293,11 @@ def test_service_computes_like_the_core(system):
 
 
 def test_simulator_faults_reach_the_node_diagnostics(tmp_path):
-    """console_simulator -> kinematics_node, three processes: NaN bursts are rejected and
-    counted, the silenced left driver turns the left handle stale, the right stays fine."""
+    """
+    console_simulator -> kinematics_node, three processes: NaN bursts are rejected and counted.
+
+    The silenced left driver turns the left handle stale, the right stays fine.
+    """
     domain = random_domain_id()
     node = start_process(['kinematics_node', '--ros-args', '-p', 'input_deadline_s:=0.3'],
                          domain, str(tmp_path / 'node.log'))

@@ -39,7 +39,7 @@ def run(argv):
 
 
 def essentials(record):
-    """What must not depend on the cluster: each candidate's values, the front, the best."""
+    """Return what must not depend on the cluster: each candidate's values, the front, the best."""
     keep = ('number', 'parameters', 'objectives', 'constraints', 'feasible', 'points',
             'extent_mm', 'error')
     return ([{k: e[k] for k in keep} for e in record['evaluations']], record['pareto'],

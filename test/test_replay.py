@@ -277,7 +277,7 @@ def test_written_mcap_reads_back_with_both_readers(session, tmp_path):
 
 
 def _merge(a, b, out):
-    """A bag with the messages of a and b (as a session recorded with the node running)."""
+    """Write a bag with the messages of a and b (as a session recorded with the node running)."""
     from mcap.reader import make_reader
     with BagWriter(out, layout='file') as w:
         for src in (a, b):

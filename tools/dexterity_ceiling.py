@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Establish the ceiling of the full-Jacobian manipulability (paper eq 6 on eq 8's J).
+"""
+Establish the ceiling of the full-Jacobian manipulability (paper eq 6 on eq 8's J).
 
 Run: scripts/with-env python tools/dexterity_ceiling.py [--starts 100]
 
@@ -21,7 +22,7 @@ from sinaflex_master_kinematics.core.kinematics import HandleModel
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument('--starts', type=int, default=100, help='random starts per family')
     ap.add_argument('--seed', type=int, default=0)
     args = ap.parse_args()

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""
+r"""
 Fit the geometry's unknowns to the paper's workspace: a documented use of ``optimize``.
 
 Run: scripts/with-env python tools/tune_geometry.py [--budget 600] [--seed 0] [--apply]
@@ -7,7 +7,7 @@ Run: scripts/with-env python tools/tune_geometry.py [--budget 600] [--seed 0] [-
 
 It is exactly
 
-    sinaflex-workspace optimize --space tools/paper_fit_space.yaml --objectives paper_match \\
+    sinaflex-workspace optimize --space tools/paper_fit_space.yaml --objectives paper_match \
         --budget 600 --seed 0 --out reports/tune_geometry
 
 (TPE, one full default-grid sweep per candidate, on a local Dask cluster or the given one;
