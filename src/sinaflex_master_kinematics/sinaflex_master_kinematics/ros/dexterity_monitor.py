@@ -1,4 +1,5 @@
-"""Terminal monitor of the live dexterity topic: a small table refreshed a few times a second.
+"""
+Terminal monitor of the live dexterity topic: a small table refreshed a few times a second.
 
 usage: dexterity_monitor [--duration S] [--handles left,right] [--ros-args ...]
 """
@@ -41,8 +42,11 @@ class DexterityMonitor(Node):
         self.count[handle] += 1
 
     def table(self, elapsed):
-        """The current table as text (``elapsed``: seconds since start; msgs/s is the rate
-        since the previous call)."""
+        """
+        Return the current table as text.
+
+        ``elapsed``: seconds since start; msgs/s is the rate since the previous call.
+        """
         t_prev, counts_prev = self._window
         dt = max(elapsed - t_prev, 1e-9)
         self._window = (elapsed, dict(self.count))
@@ -66,7 +70,9 @@ def main(args=None):
     """Console script entry point."""
     argv = sys.argv if args is None else args
     from rclpy.utilities import remove_ros_args
-    ap = argparse.ArgumentParser(prog='dexterity_monitor', description=__doc__.splitlines()[0])
+    # The summary is the docstring's first non-blank line (pep257 D213 puts it on the second).
+    ap = argparse.ArgumentParser(prog='dexterity_monitor',
+                                 description=__doc__.strip().splitlines()[0])
     ap.add_argument('--duration', type=float, default=0.0, help='stop after S seconds')
     ap.add_argument('--handles', default='left,right')
     ap.add_argument('--refresh', type=float, default=0.5, help='table refresh period [s]')
