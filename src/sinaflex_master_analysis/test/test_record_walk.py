@@ -20,7 +20,7 @@ def message(cid, seq, log_time, payload):
 
 
 def reference_walk(data):
-    """The MCAP record layout read with struct, one record at a time."""
+    """Read the MCAP record layout with struct, one record at a time."""
     out, o = [], 0
     while o < len(data):
         if o + 9 > len(data):
