@@ -8,7 +8,6 @@ checks. One configuration (shape (6,)) is one call of it; a batch (N, 6) is a ``
 over it, in chunks (a progress callback after each).
 """
 
-from dataclasses import dataclass
 import math
 from typing import Callable, Optional
 
@@ -30,21 +29,74 @@ JACOBIAN_POINTS = ('rcm', 'ee')
 OK, NON_FINITE_JOINTS, NON_FINITE_RESULT = 0, 1, 2
 
 
-@dataclass(slots=True)
 class HandleState:
-    """Everything computed for one handle at one configuration or a batch (leading axis N)."""
+    """
+    Everything computed for one handle at one configuration or a batch (leading axis N).
 
-    handle: str
-    q: np.ndarray                   # (..., 6) [rad]
-    R_base_ee: np.ndarray           # (..., 3, 3)
-    p_base_rcm_m: np.ndarray        # (..., 3) [m]
-    p_base_ee_m: np.ndarray         # (..., 3) [m]
-    jacobian_rcm_base: Optional[np.ndarray]   # (..., 6, 6), paper eq (8); None if not kept
-    jacobian_ee_base: Optional[np.ndarray]    # (..., 6, 6); None if not kept
-    indices: DexterityIndices       # of the Jacobian at `index_point`
-    index_point: str                # 'rcm' (the paper's) or 'ee'
-    within_limits: np.ndarray       # (...,) bool
-    interference_free: np.ndarray   # (...,) bool
+    ``q`` (..., 6) [rad]; ``R_base_ee`` (..., 3, 3); ``p_base_rcm_m``, ``p_base_ee_m``
+    (..., 3) [m]; ``jacobian_rcm_base`` (..., 6, 6), paper eq (8), None if not kept;
+    ``jacobian_ee_base`` (..., 6, 6), None if not kept; ``indices`` of the Jacobian at
+    ``index_point`` ('rcm', the paper's, or 'ee'); ``within_limits``, ``interference_free``
+    (...,) bool. The arrays of one configuration are views of the one buffer the compiled
+    call wrote, made when first read (the node's 1 kHz path reads few of them).
+    """
+
+    __slots__ = ('handle', 'q', 'indices', 'index_point', 'within_limits',
+                 'interference_free', '_arrays', '_buffer')
+
+    def __init__(self, handle, q, R_base_ee, p_base_rcm_m, p_base_ee_m, jacobian_rcm_base,
+                 jacobian_ee_base, indices, index_point, within_limits, interference_free):
+        self.handle, self.q, self.indices, self.index_point = handle, q, indices, index_point
+        self.within_limits, self.interference_free = within_limits, interference_free
+        self._arrays = (R_base_ee, p_base_rcm_m, p_base_ee_m, jacobian_rcm_base,
+                        jacobian_ee_base)
+        self._buffer = None
+
+    @classmethod
+    def of_buffer(cls, handle, q, buffer, has_ee, indices, index_point, within, free):
+        """Return the state of one configuration whose arrays lie in ``buffer`` (_END,)."""
+        state = cls.__new__(cls)
+        state.handle, state.q, state.indices, state.index_point = handle, q, indices, \
+            index_point
+        state.within_limits, state.interference_free = within, free
+        state._arrays, state._buffer = None, (buffer, has_ee)
+        return state
+
+    def _views(self):
+        buffer, has_ee = self._buffer
+        self._arrays = (buffer[_R:_P_RCM].reshape(3, 3), buffer[_P_RCM:_P_EE],
+                        buffer[_P_EE:_J_RCM], buffer[_J_RCM:_J_EE].reshape(6, 6),
+                        buffer[_J_EE:_J_IDX].reshape(6, 6) if has_ee else None)
+        return self._arrays
+
+    @property
+    def R_base_ee(self) -> np.ndarray:
+        """Rotation of the EE frame in base axes, (..., 3, 3)."""
+        return (self._arrays or self._views())[0]
+
+    @property
+    def p_base_rcm_m(self) -> np.ndarray:
+        """RCM position in the base frame [m], (..., 3)."""
+        return (self._arrays or self._views())[1]
+
+    @property
+    def p_base_ee_m(self) -> np.ndarray:
+        """EE position in the base frame [m], (..., 3)."""
+        return (self._arrays or self._views())[2]
+
+    @property
+    def jacobian_rcm_base(self) -> Optional[np.ndarray]:
+        """Return the paper's RCM Jacobian, eq (8), base axes (..., 6, 6); None if not kept."""
+        return (self._arrays or self._views())[3]
+
+    @property
+    def jacobian_ee_base(self) -> Optional[np.ndarray]:
+        """Return the EE-point Jacobian in base axes (..., 6, 6); None if not computed/kept."""
+        return (self._arrays or self._views())[4]
+
+    def __repr__(self):
+        return (f'HandleState(handle={self.handle!r}, q={self.q!r}, '
+                f'p_base_ee_m={self.p_base_ee_m!r}, indices={self.indices!r})')
 
 
 @formula
@@ -126,11 +178,10 @@ def _evaluate_configuration(model, q, index_ee, length, ee_jacobian, index_point
             as_joint_array(q)           # raises, naming the value
         raise ValueError('kinematics gave a non-finite pose or Jacobian')
     v = buf[_VALUES:_END].tolist()
-    return HandleState(model.name, q, buf[_R:_P_RCM].reshape(3, 3), buf[_P_RCM:_P_EE],
-                       buf[_P_EE:_J_RCM], buf[_J_RCM:_J_EE].reshape(6, 6),
-                       buf[_J_EE:_J_IDX].reshape(6, 6) if ee_jacobian or index_ee else None,
-                       DexterityIndices(v[0], v[1], v[2], v[3], v[4], v[5], v[6], length),
-                       index_point, v[7] != 0.0, v[8] != 0.0)
+    return HandleState.of_buffer(model.name, q, buf, ee_jacobian or index_ee,
+                                 DexterityIndices(v[0], v[1], v[2], v[3], v[4], v[5], v[6],
+                                                  length),
+                                 index_point, v[7] != 0.0, v[8] != 0.0)
 
 
 def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
