@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import time
 from typing import Callable, Dict, Optional, Tuple
 
+from numba import njit, prange
 import numpy as np
 
 from sinaflex_master_kinematics.core.evaluation import evaluate
@@ -167,33 +168,59 @@ def _grid_points(grid, pairs):
     return np.flatnonzero(valid), shape
 
 
-def _chunk_joints(grid, flat_chunk, shape):
-    axes = [grid.theta1, grid.theta2, grid.theta3, grid.yaw, grid.pitch,
-            grid.roll if len(grid.roll) else np.zeros(1)]
-    sub = np.unravel_index(flat_chunk, shape)
-    return sub, np.stack([axes[k][sub[k]] for k in range(6)], axis=1)
+@njit(cache=True, parallel=True)
+def _fill_points(flat, shape, axes, rcm_table, off_table, tables, q, p_rcm, p_ee, readings):
+    """
+    Write joints, positions and readings of the grid points ``flat`` (C-order indices).
+
+    ``shape``: the 6-D grid (theta1, theta2, theta3, yaw, pitch, roll); ``axes`` (6, m): each
+    joint's values, padded; ``tables`` (R, n2, n3, ny, np): the readings per distinct
+    configuration; ``q`` (n, 5 or 6). The EE position is the core's sum, p_rcm + offset.
+    """
+    n_q = q.shape[1]
+    for k in prange(flat.size):
+        i = flat[k]
+        sub = np.empty(6, np.int64)
+        for axis in range(5, -1, -1):
+            sub[axis] = i % shape[axis]
+            i //= shape[axis]
+        for axis in range(n_q):
+            q[k, axis] = axes[axis, sub[axis]]
+        for c in range(3):
+            a = rcm_table[sub[0], sub[1], sub[2], c]
+            p_rcm[k, c] = a
+            p_ee[k, c] = a + off_table[sub[0], sub[2], sub[3], sub[4], c]
+        for r in range(tables.shape[0]):
+            readings[r, k] = tables[r, sub[1], sub[2], sub[3], sub[4]]
 
 
-def _iter_chunks(model, grid, chunk):
-    """Yield (n_valid, slice, grid subscripts, q (n, 6), p_rcm, p_ee) chunk by chunk."""
+def _fill_all(model, grid, tables, chunk, progress=None):
+    """Return (q, p_ee, p_rcm, readings (R, N)) of every valid grid point, chunk by chunk."""
     flat, shape = _grid_points(grid, valid_pairs(model.geometry, grid))
     rcm_table, off_table = _position_tables(model, grid)
-    for start in range(0, max(flat.size, 1), chunk):
-        sl = slice(start, min(start + chunk, flat.size))
-        sub, qc = _chunk_joints(grid, flat[sl], shape)
-        p_rcm = rcm_table[sub[0], sub[1], sub[2]]
-        # The same sum as the core's pose (p_rcm + offset): bit-identical positions.
-        p_ee = p_rcm + off_table[sub[0], sub[2], sub[3], sub[4]]
-        yield flat.size, sl, sub, qc, p_rcm, p_ee
+    columns = [grid.theta1, grid.theta2, grid.theta3, grid.yaw, grid.pitch,
+               grid.roll if len(grid.roll) else np.zeros(1)]
+    axes = np.zeros((6, max(len(c) for c in columns)))
+    for k, c in enumerate(columns):
+        axes[k, :len(c)] = c
+    n = flat.size
+    q = np.empty((n, 6 if len(grid.roll) else 5))
+    p_ee, p_rcm = np.empty((n, 3)), np.empty((n, 3))
+    readings = np.empty((len(tables), n))
+    stacked = np.stack(tables) if tables else np.zeros((0, 1, 1, 1, 1))
+    shape = np.array(shape, np.int64)
+    for start in range(0, n, chunk):
+        sl = slice(start, min(start + chunk, n))
+        _fill_points(flat[sl], shape, axes, rcm_table, off_table, stacked, q[sl], p_rcm[sl],
+                     p_ee[sl], readings[:, sl])
+        if progress is not None:
+            progress(sl.stop - sl.start)
+    return q, p_ee, p_rcm, readings
 
 
 def grid_positions(model: HandleModel, grid: SweepGrid, chunk: int = 65536):
     """EE and RCM positions [m] of every valid grid point (no Jacobians): (N, 3) each."""
-    p_ee = p_rcm = None
-    for n, sl, _, _, rcm, ee in _iter_chunks(model, grid, chunk):
-        if p_ee is None:
-            p_ee, p_rcm = np.empty((n, 3)), np.empty((n, 3))
-        p_rcm[sl], p_ee[sl] = rcm, ee
+    _, p_ee, p_rcm, _ = _fill_all(model, grid, [], chunk)
     return p_ee, p_rcm
 
 
@@ -209,20 +236,8 @@ def run_sweep(model: HandleModel, grid: SweepGrid, *, characteristic_length_m: f
     """
     t0 = time.perf_counter()
     tables = index_tables(model, grid, characteristic_length_m, points)
-    with_roll = len(grid.roll) > 0
-    q = p_ee = p_rcm = None
-    readings = {}
-    for n, sl, sub, qc, rcm, ee in _iter_chunks(model, grid, chunk):
-        if q is None:
-            q = np.empty((n, 6 if with_roll else 5))
-            p_ee, p_rcm = np.empty((n, 3)), np.empty((n, 3))
-            readings = {name: np.empty(n) for name in tables}
-        q[sl] = qc if with_roll else qc[:, :5]
-        p_rcm[sl], p_ee[sl] = rcm, ee
-        for name, table in tables.items():
-            readings[name][sl] = table[sub[1], sub[2], sub[3], sub[4]]
-        if progress is not None:
-            progress(sl.stop - sl.start)
+    q, p_ee, p_rcm, values = _fill_all(model, grid, list(tables.values()), chunk, progress)
+    readings = dict(zip(tables, values))
     return SweepResult(model.name, grid, q, p_ee, p_rcm, readings,
                        removed_by_interference=int(grid.full_size - q.shape[0]),
                        characteristic_length_m=float(characteristic_length_m),
@@ -249,3 +264,12 @@ def envelope(points_m: np.ndarray) -> dict:
     lo, hi = points_m.min(axis=0), points_m.max(axis=0)
     return {'extent_mm': [float(v) for v in (hi - lo) * 1000.0],
             'bounding_box_m': {'min': [float(v) for v in lo], 'max': [float(v) for v in hi]}}
+
+
+def compile_sweep() -> None:
+    """Compile (or load from numba's cache) the sweep's point fill; scripts/setup calls it."""
+    from sinaflex_master_kinematics.core.geometry import load_geometry
+    geometry = load_geometry()
+    model = HandleModel.from_geometry(geometry, geometry.handles[0])
+    for roll in (0, 2):
+        run_sweep(model, make_grid(geometry, (3, 3, 3, 3, 3), roll_count=roll))
