@@ -90,7 +90,7 @@ def probe_times(proc):
 RECORDED = ('measured_cp', 'measured_js', 'spatial/jacobian', 'dexterity')
 
 
-def run(rate, duration, executor, policy, quiet=False, depth=10, rt=0, nice=0,
+def run(rate, duration, executor, policy, quiet=False, depth=100, rt=0, nice=0,
         best_effort_observer=True, save=None, params=(), observer='recorder'):
     domain = random_domain_id()
     tmp = tempfile.mkdtemp(prefix='node-bench-')
@@ -208,7 +208,8 @@ def main():
     ap.add_argument('--observer', choices=('recorder', 'dexterity'), default='recorder',
                     help='recorder (default): reliable H/measured_cp, H/measured_js, '
                          'H/spatial/jacobian, H/dexterity; dexterity: H/dexterity only')
-    ap.add_argument('--depth', type=int, default=10, help="the node's input_depth")
+    ap.add_argument('--depth', type=int, default=100,
+                    help="the node's input_depth (default 100, the node's default)")
     ap.add_argument('--realtime-priority', type=int, default=0, metavar='P',
                     help='run the node with SCHED_FIFO priority P (needs the right to)')
     ap.add_argument('--nice', type=int, default=0, metavar='N',

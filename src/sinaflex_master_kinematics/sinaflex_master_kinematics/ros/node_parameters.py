@@ -61,8 +61,10 @@ PARAMETERS: Tuple[Param, ...] = (
           (0.001, 3600.0), True),
     Param('input_qos', 'sensor_data', 'input QoS: sensor_data (best effort) or reliable',
           ('sensor_data', 'reliable')),
-    Param('input_depth', 10, 'input queue depth', (1, 1000)),
-    Param('output_depth', 10, 'output queue depth (reliable, keep last)', (1, 1000)),
+    # 100: 0.1 s of a 1 kHz stream, so a node held off for ~10 ms by a busy host (a
+    # recorder, a compiler) does not drop inputs (docs/performance.md, node_bench --depth).
+    Param('input_depth', 100, 'input queue depth', (1, 1000)),
+    Param('output_depth', 100, 'output queue depth (reliable, keep last)', (1, 1000)),
     Param('input_deadline_s', 0.1, 'a stream silent for longer marks its handle stale [s]',
           (0.005, 60.0), True),
     Param('singularity_index', 'translational', 'index watched for near_singular: '
