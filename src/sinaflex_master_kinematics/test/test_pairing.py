@@ -135,6 +135,8 @@ def test_batch_validation_gives_the_same_outcome_as_one_by_one(geometry):
                 assert reasons[i] is None and tuple(joints[i]) == one.joints
                 assert notes == one.notes
     j, r, _ = validate_samples(geometry, 'motor', [1, 2], MOTOR, np.zeros((2, 2)))
+    j, r, _ = validate_samples(geometry, 'motor', [], MOTOR, np.zeros((0, 3)))
+    assert j.shape == (0, 3) and r == []
     assert all(x.reason == LENGTH_MISMATCH for x in r)
 
 

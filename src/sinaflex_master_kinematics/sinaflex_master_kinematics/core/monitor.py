@@ -216,7 +216,8 @@ class SampleValidator:
         stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
         n_rows = stamps.size
         names = tuple(names)
-        pos = np.asarray(positions, dtype=float).reshape(n_rows, -1)
+        pos = np.asarray(positions, dtype=float)
+        pos = pos.reshape(n_rows, -1) if n_rows else pos.reshape(0, pos.size)
         joints = np.full((n_rows, len(self.joints)), np.nan)
         reasons = [None] * n_rows
         plan = self.plan(names) if len(names) <= self.max_joints and \
