@@ -18,7 +18,11 @@ RUN apt-get update \
 
 RUN source /opt/ros/jazzy/setup.bash \
  && colcon build --packages-up-to sinaflex_master_kinematics --event-handlers console_direct+ \
-      --cmake-args -DBUILD_TESTING=OFF
+      --cmake-args -DBUILD_TESTING=OFF \
+ && source install/setup.bash \
+ && python3 -c 'from sinaflex_master_kinematics.core.evaluation import compile_core; compile_core()'
+# The last step fills numba's on-disk cache beside the installed core (as scripts/setup
+# does), so that the container's node loads machine code at start instead of compiling it.
 
 COPY docker/entrypoint.sh /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]
