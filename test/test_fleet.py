@@ -3,6 +3,7 @@
 import io
 import json
 import os
+import re
 import shutil
 
 import numpy as np
@@ -84,7 +85,22 @@ def test_fleet_equals_single_replays_bag_for_bag(cluster, bags, tmp_path):
         a = json.loads((tmp_path / 'single' / 'short' / 'summary.json').read_text())
         assert table[('short', h)]['paired_samples'] == a['handles'][h]['paired_samples']
     html = (tmp_path / 'fleet' / 'report.html').read_text()
-    assert 'Fleet replay' in html and 'junk' in html and html.count('data:image/png') == 2
+    assert 'Fleet replay' in html and 'junk' in html
+    assert len(re.findall(r'<img alt="[^"<>]*" src="data:image/png;base64,', html)) == 2
+    # The interactive views (test_reports_browser.py draws them in a browser).
+    assert re.findall(r'<div id="(fl-[0-9]+)" class="sx-figure"', html) == ['fl-1', 'fl-2']
+
+
+def test_fleet_report_without_interactive_views(cluster, bags, tmp_path):
+    argv = ['replay', str(bags / 'short.mcap'), str(bags / 'long.mcap'), '--no-figures',
+            '--no-interactive', '--scheduler', cluster.address, '--out', str(tmp_path)]
+    code, text = run(argv)
+    assert code == 0, text
+    html = (tmp_path / 'report.html').read_text()
+    assert 'class="sx-figure"' not in html and 'sxDraw' not in html
+    assert len(re.findall(r'<img alt="[^"<>]*" src="data:image/png;base64,', html)) == 2
+    # Each session's own page is a --no-interactive one too.
+    assert 'sxDraw' not in (tmp_path / 'short' / 'report.html').read_text()
 
 
 def test_bag_arguments_expand_to_a_fleet(bags, tmp_path):

@@ -26,6 +26,7 @@ from sinaflex_master_analysis.reports.interactive import PAGE_BUDGET_BYTES  # no
 
 HOSTILE = '<b>x</b><img src=x onerror="console.error(1)">'
 FIGURES_DRAWN = 'document.body && document.body.dataset.figures'
+HOSTILE_FILE = 'a <b>&"x'           # a session (file) name with HTML in it
 
 
 @pytest.fixture(scope='module')
@@ -65,19 +66,25 @@ def _cli(*argv):
 
 
 @pytest.fixture(scope='module')
-def reports(tmp_path_factory):
-    """Write the default sweep (its size matters), a short replay and an optimisation."""
+def reports(tmp_path_factory, cluster):
+    """Write the default sweep (its size matters), a short replay, an optimisation, a fleet."""
     base = tmp_path_factory.mktemp('reports')
     _cli('sweep', '--out', str(base / 'workspace'))
     bag = str(base / 'session.mcap')
     _cli('synthetic-bag', bag, '--seconds', '6', '--rate-hz', '200')
     _cli('replay', bag, '--out', str(base / 'replay'))
+    # A small fleet: the session above and a shorter one, named so a hostile name shows.
+    short = str(base / f'{HOSTILE_FILE}.mcap')
+    _cli('synthetic-bag', short, '--seconds', '2', '--rate-hz', '200')
+    _cli('replay', bag, short, '--no-figures', '--scheduler', cluster.address,
+         '--out', str(base / 'fleet'))
     (base / 'space.yaml').write_text(SPACE)
     _cli('optimize', '--space', str(base / 'space.yaml'), '--budget', '8', '--batch-size', '4',
          '--workers', '1', '--grid', '3', '5', '5', '4', '4', '--out', str(base / 'optimize'))
     return {'workspace': base / 'workspace' / 'report.html',
             'replay': base / 'replay' / 'report.html',
-            'optimize': base / 'optimize' / 'report.html'}
+            'optimize': base / 'optimize' / 'report.html',
+            'fleet': base / 'fleet' / 'report.html'}
 
 
 FIGURE_BOXES = """Array.from(document.querySelectorAll('.sx-figure')).map(function (d) {
@@ -251,6 +258,41 @@ def test_optimize_report_in_a_browser(browser, reports):
                                    ".map(function (e) { return e.textContent; }).join('|')")
         assert 'default design' in label
         assert visit.console_errors() == []
+    finally:
+        visit.close()
+
+
+def test_fleet_report_in_a_browser(browser, reports):
+    visit = _check_page(browser, reports['fleet'], ['fl-1', 'fl-2'], 'fleet')
+    try:
+        fleet = json.loads((reports['fleet'].parent / 'fleet.json').read_text())
+        names = [s['name'] for s in fleet['sessions']]
+        assert names == ['session', HOSTILE_FILE]
+        # One box per session in each handle's plot, one point per session and handle; the
+        # session names are text (no element made from them).
+        boxes, points, elements = visit.evaluate("""[
+          document.getElementById('fl-1').data.map(function (t) { return t.x; }),
+          document.getElementById('fl-2').data.map(function (t) { return t.x.length; }),
+          document.querySelectorAll('b').length]""")
+        assert len(boxes) == 2 and all(len(x) == 2 for x in boxes) and elements == 0
+        assert points == [2, 2]
+        labels = visit.evaluate("Array.from(document.querySelectorAll('#fl-1 .xtick text'))"
+                                ".map(function (e) { return e.textContent; })")
+        assert HOSTILE_FILE in labels and 'session' in labels
+        # Clicking a session's point opens its own report (a relative link that exists).
+        visit.evaluate("""(function () {
+          var gd = document.getElementById('fl-2');
+          gd.emit('plotly_click', {points: [{customdata: gd.data[0].customdata[1]}]});
+        })()""")
+        deadline = time.monotonic() + 10
+        href = ''
+        while not href.endswith('/report.html') and time.monotonic() < deadline:
+            time.sleep(0.1)
+            href = visit.evaluate('window.location.href')
+        assert href != reports['fleet'].as_uri() and href.endswith('/report.html')
+        from urllib.parse import unquote, urlparse
+        opened = urlparse(href).path
+        assert unquote(opened) == str(reports['fleet'].parent / HOSTILE_FILE / 'report.html')
     finally:
         visit.close()
 

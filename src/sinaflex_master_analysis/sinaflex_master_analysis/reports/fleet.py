@@ -1,4 +1,10 @@
-"""The fleet replay's comparison of sessions: fleet.json and a static report.html."""
+"""
+The fleet replay's comparison of sessions: fleet.json and report.html.
+
+The page has the tables, the static figures and (unless ``options.interactive`` is off) the
+interactive views of :func:`interactive.fleet_views`: the index per session, and each
+session by its time below the warning threshold and the workspace it visited.
+"""
 
 import html
 import os
@@ -6,8 +12,8 @@ import os
 import numpy as np
 
 from sinaflex_master_analysis.reports import plots
-from sinaflex_master_analysis.reports.html import (img, page, table, write_json_atomic,
-                                                   write_text_atomic)
+from sinaflex_master_analysis.reports.html import (Markup, escape, img, page, table,
+                                                   write_json_atomic, write_text_atomic)
 from sinaflex_master_analysis.reports.replay import VOXEL_M, voxel_ids
 from sinaflex_master_analysis.workspace.sweep import grid_positions, make_grid
 
@@ -111,8 +117,27 @@ def sessions_figure(table_rows, path):
     return plots.save(fig, path)
 
 
+def interactive_views(rows, handles, options):
+    """Build the fleet's interactive views; return (FigureSet, [(heading, markup)])."""
+    from sinaflex_master_analysis.reports import interactive
+    figs = interactive.FigureSet('fl')
+    views = interactive.fleet_views(rows, handles, options.warning_index,
+                                    options.warning_threshold)
+    headings = (f'Interactive: {options.warning_index} per session',
+                'Interactive: time below the warning threshold and coverage')
+    sections = []
+    for heading, (fig, note, after_js) in zip(headings, views):
+        sections.append((heading, figs.figure(fig, 460, after_js=after_js)
+                         + Markup(f'<p class="note">{escape(note)}</p>')))
+    return figs, sections
+
+
 def write_fleet(out_root, rows, models, run, options):
-    """fleet.json and report.html comparing the sessions; returns the fleet record."""
+    """
+    Write fleet.json and report.html comparing the sessions; return the fleet record.
+
+    ``options.interactive``: with the interactive views (plotly) above the static figures.
+    """
     table_rows = session_table(rows)
     union = union_coverage(rows, models)
     record = {**run, 'sessions': rows, 'table': table_rows, 'union_coverage': union,
@@ -144,16 +169,19 @@ def write_fleet(out_root, rows, models, run, options):
     run_text = (f"{len(rows)} sessions ({record['counts']['ok']} ok, "
                 f"{record['counts']['damaged']} damaged, {record['counts']['error']} failed);"
                 f" scheduler {run['scheduler']}, workers {', '.join(run['workers'])}")
+    views, view_sections = (interactive_views(rows, handles, options)
+                            if options.interactive else (None, []))
     write_text_atomic(os.path.join(out_root, 'report.html'), page('Fleet replay', [
         ('Run', f'<p>{html.escape(run_text)}</p>'),
         ('Sessions', table(header, body)),
         ('Workspace coverage, all sessions together',
          table(['handle', 'visited voxels', 'reachable voxels', 'visited %'], union_rows)),
+        *view_sections,
         (f'{options.warning_index} per session',
          img(figs['distributions.png'], 'distributions')),
         ('Time below the warning threshold and coverage',
          img(figs['sessions.png'], 'sessions')),
         ('Session reports', f'<ul>{links}</ul>'),
-    ]))
+    ], views.head() if views else '', views.tail() if views else ''))
     write_json_atomic(os.path.join(out_root, 'fleet.json'), record)
     return record
