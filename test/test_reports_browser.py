@@ -25,7 +25,9 @@ import headless_browser as hb  # noqa: E402
 from sinaflex_master_analysis.reports.interactive import PAGE_BUDGET_BYTES  # noqa: E402
 
 HOSTILE = '<b>x</b><img src=x onerror="console.error(1)">'
-FIGURES_DRAWN = 'document.body && document.body.dataset.figures'
+# The figures in view drew (or one failed); "drawing" while one near the view is drawn.
+FIGURES_DRAWN = ("document.body && ['rendered', 'failed'].indexOf("
+                 "document.body.dataset.figures) >= 0")
 HOSTILE_FILE = 'a <b>&"x'           # a session (file) name with HTML in it
 
 
@@ -95,12 +97,35 @@ FIGURE_BOXES = """Array.from(document.querySelectorAll('.sx-figure')).map(functi
 })"""
 
 
-def _check_page(browser, path, expected_figures, name):
+def _check_page(browser, path, expected_figures, name, bundle):
     size = path.stat().st_size
     assert size <= PAGE_BUDGET_BYTES, f'{name}: {size:,} bytes'
     visit = browser.open(path.as_uri(), wait_for=FIGURES_DRAWN, timeout=150)
     try:
         assert visit.evaluate('document.body.dataset.figures') == 'rendered'
+        # One plotly.js, the smallest bundle with the page's trace types.
+        assert visit.evaluate("Array.from(document.querySelectorAll('script[data-plotly]'))"
+                              ".map(function (s) { return s.dataset.plotly; })") == [bundle]
+        # Figures draw as they come near the view (one viewport height around it): those in
+        # view are drawn, those two viewports further down are not, until scrolled to.
+        view = visit.evaluate('window.innerHeight')
+        for b in visit.evaluate(FIGURE_BOXES):
+            if b['y'] + b['h'] < view:
+                assert b['drawn'], f"{b['id']} is in view and not drawn"
+            elif b['y'] > 2.2 * view:
+                assert not b['drawn'], f"{b['id']} is far below the view and drawn"
+        visible_s = visit.ready_s
+        drawn_after_scroll = {}
+        for fid in expected_figures:
+            t0 = time.monotonic()
+            visit.evaluate(f'document.getElementById({json.dumps(fid)}).scrollIntoView()')
+            while visit.evaluate(f'document.getElementById({json.dumps(fid)}).dataset.drawn '
+                                 "!== 'yes' || document.body.dataset.figures !== 'rendered'"):
+                assert visit.evaluate('document.body.dataset.figures') != 'failed', fid
+                assert time.monotonic() - t0 < 150, f'{fid} not drawn after scrolling to it'
+                time.sleep(0.05)
+            drawn_after_scroll[fid] = time.monotonic() - t0
+        visit.evaluate('window.scrollTo(0, 0)')
         assert visit.console_errors() == []
         assert visit.network_requests() == []
         boxes = visit.evaluate(FIGURE_BOXES)
@@ -130,8 +155,10 @@ def _check_page(browser, path, expected_figures, name):
             for fid, png in shots.items():
                 with open(os.path.join(keep, f'{name}-{fid}.png'), 'wb') as f:
                     f.write(png)
-        print(f'\n{name}: {size / 1e6:.2f} MB, load event {visit.load_s:.2f} s, every figure '
-              f'drawn {visit.ready_s:.2f} s after navigation', file=sys.stderr)
+        print(f'\n{name}: {size / 1e6:.2f} MB, load event {visit.load_s:.2f} s, the figures '
+              f'in view drawn {visible_s:.2f} s after navigation; scrolled to, each drawn in '
+              + ', '.join(f'{k} {v:.2f} s' for k, v in drawn_after_scroll.items()),
+              file=sys.stderr)
         return visit
     except BaseException:
         visit.close()
@@ -139,7 +166,8 @@ def _check_page(browser, path, expected_figures, name):
 
 
 def test_workspace_report_in_a_browser(browser, reports):
-    visit = _check_page(browser, reports['workspace'], ['ws-1', 'ws-2'], 'workspace')
+    visit = _check_page(browser, reports['workspace'], ['ws-1', 'ws-2'], 'workspace',
+                        'plotly-3d.min.js')
     try:
         # The colour menu: each index recolours every cloud; the iso-plane sliders: one slab
         # visible per plane whichever step is chosen.
@@ -173,7 +201,8 @@ def test_workspace_report_in_a_browser(browser, reports):
 
 
 def test_replay_report_in_a_browser_with_linked_views(browser, reports):
-    visit = _check_page(browser, reports['replay'], ['rp-paths', 'rp-timeline'], 'replay')
+    visit = _check_page(browser, reports['replay'], ['rp-paths', 'rp-timeline'], 'replay',
+                        'plotly-3d.min.js')
     try:
         samples = np.load(reports['replay'].parent / 'samples.npz')
         t0 = min(samples['left_t_ns'][0], samples['right_t_ns'][0])
@@ -219,7 +248,7 @@ def test_replay_report_in_a_browser_with_linked_views(browser, reports):
 
 
 def test_optimize_report_in_a_browser(browser, reports):
-    visit = _check_page(browser, reports['optimize'], ['opt-1'], 'optimize')
+    visit = _check_page(browser, reports['optimize'], ['opt-1'], 'optimize', 'plotly-2d.min.js')
     try:
         record = json.loads((reports['optimize'].parent / 'optimization.json').read_text())
         traces = visit.evaluate("""document.getElementById('opt-1').data.map(function (t) {
@@ -263,7 +292,7 @@ def test_optimize_report_in_a_browser(browser, reports):
 
 
 def test_fleet_report_in_a_browser(browser, reports):
-    visit = _check_page(browser, reports['fleet'], ['fl-1', 'fl-2'], 'fleet')
+    visit = _check_page(browser, reports['fleet'], ['fl-1', 'fl-2'], 'fleet', 'plotly-2d.min.js')
     try:
         fleet = json.loads((reports['fleet'].parent / 'fleet.json').read_text())
         names = [s['name'] for s in fleet['sessions']]

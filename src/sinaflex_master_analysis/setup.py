@@ -8,6 +8,9 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    # The plotly.js bundles the reports embed (tools/plotly_bundles/build.sh), with their
+    # licence.
+    package_data={package_name: ['reports/js/*.min.js', 'reports/js/LICENSE.*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

@@ -102,10 +102,45 @@ def test_interactive_pages_embed_plotly_once_and_no_interactive_gives_none(tmp_p
         assert main(['sweep', *SMALL, '--no-figures', *flag, '--out', str(out)],
                     out=io.StringIO()) == 0
         text = (out / 'report.html').read_text()
-        assert text.count('* plotly.js v') == n_js
+        assert text.count('<script data-plotly=') == n_js
+        assert text.count('* plotly.js ') == n_js                 # one copy of the library
         assert text.count('sxDraw("') == 2 * n_js                # 3-D clouds, iso planes
         assert not re.search(r'<script[^>]+src=', text)          # nothing fetched
         assert 'Paper vs this sweep' in text                    # today's tables stay
+
+
+def _plotly_version(js):
+    return re.match(r'/\*\*\s*\* plotly\.js [^\n]*?v(\d+\.\d+\.\d+)\n', js).group(1)
+
+
+def test_plotly_bundles_match_the_python_package_and_cannot_close_their_script():
+    from plotly.offline import get_plotlyjs
+    full = _plotly_version(get_plotlyjs())
+    for name, covered in interactive.BUNDLES:
+        got, js = interactive.plotly_bundle(covered)
+        assert got == name
+        # plotly's Python package writes figures for its own plotly.js: a bundle of another
+        # release may read them differently (tools/plotly_bundles/build.sh rebuilds them).
+        assert _plotly_version(js) == full, name
+        for trace in covered - {'scatter'}:
+            assert f'"{trace}"' in js, (name, trace)       # the trace type is registered
+        assert not re.search(r'</script|<!--|<script', js, re.IGNORECASE), name
+    # The smallest that covers the page; the full bundle for a trace type none has.
+    assert interactive.plotly_bundle({'scatter', 'box'})[0] == 'plotly-2d.min.js'
+    assert interactive.plotly_bundle({'scatter3d', 'contour'})[0] == 'plotly-3d.min.js'
+    name, js = interactive.plotly_bundle({'scatter3d', 'surface'})
+    assert name == 'plotly.min.js' and js == get_plotlyjs()
+
+
+def test_a_page_embeds_the_bundle_of_its_trace_types():
+    import plotly.graph_objects as go
+    for traces, bundle in (([go.Scatter(x=[0], y=[0]), go.Box(y=[1, 2])], 'plotly-2d.min.js'),
+                           ([go.Scatter3d(x=[0], y=[0], z=[0])], 'plotly-3d.min.js'),
+                           ([go.Surface(z=[[0, 1], [1, 0]])], 'plotly.min.js')):
+        fs = interactive.FigureSet('t')
+        for t in traces:
+            fs.figure(go.Figure(t))
+        assert fs.tail().startswith(f'<script data-plotly="{bundle}">'), bundle
 
 
 def test_voxel_representatives_keep_one_real_point_per_occupied_voxel(

@@ -10,6 +10,7 @@ titles, hover text) are escaped: plotly renders a subset of HTML in its text.
 
 import html
 import json
+import os
 
 import numpy as np
 
@@ -24,10 +25,13 @@ INDEX_NAMES = ('translational', 'manipulability', 'rotational')
 JOINT_NAMES = ('theta1', 'theta2', 'theta3', 'yaw', 'pitch', 'roll')
 CONFIG = {'displaylogo': False, 'responsive': True, 'scrollZoom': True}
 
-# The figures' scripts queue their drawing; plotly.js comes at the end of the page (the
-# tables paint before 4.8 MB of JavaScript are parsed), then the queue is drawn one figure per
-# task, so the page stays responsive. When every figure is drawn <body> says so
-# (data-figures="rendered", or "failed"): for a reader's script, and for the tests.
+# The figures' scripts queue their drawing; plotly.js comes at the end of the page (the tables
+# paint before it is parsed). Then a figure is drawn when it comes near the view (within one
+# viewport height: an IntersectionObserver), one per task and in page order: a page opens
+# with the figures a reader sees, and a 3-D scene further down costs nothing until the reader
+# scrolls to it. Each drawn figure's <div> gets data-drawn="yes"; <body> says
+# data-figures="rendered" when every figure near the view has drawn ("drawing" while one is
+# drawn, "failed" for good after an error): for a reader's script, and for the tests.
 _QUEUE_JS = """
 window.sxQueue = []; window.sxTimes = {};
 window.sxDraw = function (id, fig, config, after) {
@@ -36,24 +40,62 @@ window.sxDraw = function (id, fig, config, after) {
 """
 _DRAIN_JS = """
 (function () {
-  var queue = window.sxQueue, left = queue.length;
-  function done(ok, id, err) {
-    if (!ok) { document.body.dataset.figures = 'failed';
-               console.error('figure ' + id + ' failed: ' + err); return; }
-    left -= 1; if (left === 0) { document.body.dataset.figures = 'rendered'; }
+  var body = document.body, pending = window.sxQueue.slice(), near = {}, busy = false;
+  var failed = false;
+  function state() {
+    if (failed) { return; }
+    var waiting = busy || pending.some(function (item) { return near[item[0]]; });
+    body.dataset.figures = waiting ? 'drawing' : 'rendered';
   }
   function next() {
-    var item = queue.shift(); if (!item) { return; }
+    if (busy || failed) { return; }
+    var k = pending.findIndex(function (item) { return near[item[0]]; });
+    if (k < 0) { state(); return; }
+    var item = pending.splice(k, 1)[0], el = document.getElementById(item[0]);
+    busy = true; state();
     var t0 = performance.now();
-    Plotly.newPlot(item[0], item[1].data, item[1].layout, item[2]).then(function (gd) {
+    Plotly.newPlot(el, item[1].data, item[1].layout, item[2]).then(function (gd) {
       window.sxTimes[item[0]] = Math.round(performance.now() - t0);
+      el.dataset.drawn = 'yes';
       if (item[3]) { item[3](gd); }
-      done(true); setTimeout(next, 0);
-    }, function (err) { done(false, item[0], err); });
+      busy = false; state(); setTimeout(next, 0);
+    }, function (err) {
+      failed = true; body.dataset.figures = 'failed';
+      console.error('figure ' + item[0] + ' failed: ' + err);
+    });
   }
-  if (left === 0) { document.body.dataset.figures = 'rendered'; } else { setTimeout(next, 0); }
+  if (!pending.length) { body.dataset.figures = 'rendered'; return; }
+  if (!('IntersectionObserver' in window)) {
+    pending.forEach(function (item) { near[item[0]] = true; });
+    setTimeout(next, 0); return;
+  }
+  // The first callback reports every figure, near or not; later ones the changes.
+  var seen = new IntersectionObserver(function (entries) {
+    entries.forEach(function (e) { near[e.target.id] = e.isIntersecting; });
+    state(); setTimeout(next, 0);
+  }, {rootMargin: '100% 0px 100% 0px'});
+  pending.forEach(function (item) { seen.observe(document.getElementById(item[0])); });
 })();
 """
+
+# The plotly.js bundles of reports/js/ (tools/plotly_bundles/build.sh builds them from the
+# same plotly.js release as the Python package's): plotly.js with only these trace types
+# parses and starts in a third of the full bundle's time. A page takes the smallest that has
+# every trace type it draws, and the full bundle when none has.
+BUNDLES = (('plotly-2d.min.js', frozenset({'scatter', 'box', 'contour'})),
+           ('plotly-3d.min.js', frozenset({'scatter', 'box', 'contour', 'scatter3d'})))
+BUNDLE_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'js')
+
+
+def plotly_bundle(trace_types):
+    """Return (name, JavaScript) of the smallest plotly.js bundle drawing ``trace_types``."""
+    for name, covered in BUNDLES:
+        path = os.path.join(BUNDLE_DIR, name)
+        if set(trace_types) <= covered and os.path.exists(path):
+            with open(path, encoding='utf-8') as f:
+                return name, f.read()
+    from plotly.offline import get_plotlyjs
+    return 'plotly.min.js', get_plotlyjs()
 
 
 def text(value) -> str:
@@ -62,11 +104,12 @@ def text(value) -> str:
 
 
 class FigureSet:
-    """The interactive figures of one page: each as a <div>, plotly.js once in the head."""
+    """The interactive figures of one page: each as a <div>, plotly.js once at the end."""
 
     def __init__(self, prefix='fig'):
         self.prefix = prefix
         self.count = 0
+        self.trace_types = set()
 
     def head(self) -> Markup:
         """Return the <head> markup (the drawing queue), or nothing without figures."""
@@ -78,9 +121,10 @@ class FigureSet:
         """Return the end-of-page markup: plotly.js inline, then the queued figures drawn."""
         if not self.count:
             return Markup('')
-        from plotly.offline import get_plotlyjs
-        return Markup('<script>' + get_plotlyjs() + '</script><script>' + _DRAIN_JS
-                      + '</script>')
+        name, js = plotly_bundle(self.trace_types)
+        # A bundle's text holds no '</script' (minified JavaScript writes '<\/script>').
+        return Markup(f'<script data-plotly="{escape(name)}">' + js + '</script><script>'
+                      + _DRAIN_JS + '</script>')
 
     def figure(self, fig, height_px=560, after_js=None, div_id=None) -> Markup:
         """
@@ -92,6 +136,9 @@ class FigureSet:
         import plotly.io as pio
         self.count += 1
         div_id = div_id or f'{self.prefix}-{self.count}'
+        data = fig.data if hasattr(fig, 'data') else fig.get('data', [])
+        self.trace_types.update(
+            (t.type if hasattr(t, 'type') else t.get('type')) or 'scatter' for t in data)
         # plotly's JSON escapes <, > and / (no </script> inside), numpy arrays go as typed
         # arrays (base64): a float32 costs 5.3 bytes, not ~10 as text.
         spec = pio.to_json(fig, validate=False)
@@ -492,12 +539,15 @@ def replay_views(series, warning_index, threshold, figures: FigureSet):
         'function near(ts, t) { var lo = 0, hi = ts.length - 1; '
         '  while (lo < hi) { var mid = (lo + hi) >> 1; if (ts[mid] < t) { lo = mid + 1; } '
         '  else { hi = mid; } } return lo; } '
-        'gd.on("plotly_hover", function (ev) { var t = ev.points[0].x; '
+        # The paths figure may not be drawn yet (figures draw as they come near the view).
+        'function ready() { var p = document.getElementById(P); return p && p._fullLayout; } '
+        'gd.on("plotly_hover", function (ev) { if (!ready()) { return; } '
+        '  var t = ev.points[0].x; '
         '  var xs = [], ys = [], zs = [], ids = []; '
         '  L.forEach(function (h) { var k = near(h.t, t); xs.push([h.x[k]]); '
         '    ys.push([h.y[k]]); zs.push([h.z[k]]); ids.push(h.cursor); }); '
         '  Plotly.restyle(P, {x: xs, y: ys, z: zs}, ids); }); '
-        'gd.on("plotly_relayout", function (ev) { '
+        'gd.on("plotly_relayout", function (ev) { if (!ready()) { return; } '
         '  var r = ev["xaxis.range"] || [ev["xaxis.range[0]"], ev["xaxis.range[1]"]]; '
         '  if (r[0] === undefined && !ev["xaxis.autorange"]) { return; } '
         '  var xs = [], ys = [], zs = [], ids = []; '
