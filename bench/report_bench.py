@@ -1,12 +1,14 @@
 """
 How fast the report pages open in a real browser, and how big they are (run by hand).
 
-Builds the default workspace report and a replay of a synthetic session (or takes the given
-report.html files), then opens each page ``--runs`` times in a fresh tab of headless chromium
-and prints: the file size, the time to the first paint (the tables readable), to the load
-event and until every interactive figure has drawn (the page says so on <body
-data-figures>). With ``--screenshots DIR`` it also keeps one screenshot of each page's
-interactive views (docs/img/ takes them).
+Builds the default workspace report, a replay of a synthetic session, a small optimisation
+and a fleet replay of three synthetic sessions (or takes the given report.html files), then
+opens each page ``--runs`` times in a fresh tab of headless chromium and prints: the file
+size, the time to the first paint (the tables readable), to the load event, until the
+figures in view have drawn (figures draw as they come near the view; the page says so on
+<body data-figures>), and until every figure has drawn when the reader scrolls to each as
+soon as the one before drew (with the wait after each scroll). With ``--screenshots DIR`` it
+also keeps one screenshot of each page's interactive views (docs/img/ takes them).
 
     flock /tmp/bench.lock scripts/with-env python bench/report_bench.py --runs 5
     scripts/with-env python bench/report_bench.py reports/workspace/report.html
@@ -16,9 +18,9 @@ GPU draws the 3-D figures faster than this measures.
 """
 
 import argparse
-import io
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -40,6 +42,15 @@ SECTION_OF_FIGURES = """(function () {
 })()"""
 
 
+# The figures in view drew (or one failed); a page without figures has nothing to wait for.
+IN_VIEW_DRAWN = ("document.readyState === 'complete' && (!document.querySelector('.sx-figure')"
+                 " || ['rendered', 'failed'].indexOf(document.body.dataset.figures) >= 0)")
+FIGURE_IDS = ("Array.from(document.querySelectorAll('.sx-figure'))"
+              '.map(function (d) { return d.id; })')
+DRAWN = ('document.getElementById("%s").dataset.drawn === "yes" && '
+         'document.body.dataset.figures !== "drawing"')
+
+
 # Before the replay's screenshot: zoom the timeline around its first shaded span and hover
 # its middle, so the picture shows the linked views at work.
 SHOW_LINKING = """(function () {
@@ -58,16 +69,48 @@ SHOW_LINKING = """(function () {
 })()"""
 
 
+SPACE = """\
+parameters:
+  links.upper_arm_length_m: [0.12, 0.26]
+  links.forearm_length_m: [0.10, 0.22]
+constraints:
+  min_envelope_mm: [400, 350, 400]
+objectives: [translational_gci, envelope_volume_m3]
+"""
+
+
+def _cli(*argv):
+    """Run sinaflex-workspace in its own process, as a user does (one verb per process)."""
+    # One process per verb: a replay forks per handle, which GNU OpenMP aborts in a process
+    # whose sweep already ran numba's parallel loops.
+    r = subprocess.run([sys.executable, '-c', 'import sys; from sinaflex_master_analysis.cli '
+                        'import main; sys.exit(main())', *argv], capture_output=True,
+                       text=True)
+    if r.returncode != 0:
+        sys.exit(f'report_bench: sinaflex-workspace {" ".join(argv)} failed:\n'
+                 f'{r.stderr[-2000:]}')
+
+
 def build_reports(base):
-    """Write the default sweep's and a 20-s synthetic session's reports under ``base``."""
-    from sinaflex_master_analysis.cli import main
-    out = io.StringIO()
-    assert main(['sweep', '--out', os.path.join(base, 'workspace')], out=out) == 0
-    bag = os.path.join(base, 'session.mcap')
-    assert main(['synthetic-bag', bag, '--seconds', '20'], out=out) == 0
-    assert main(['replay', bag, '--out', os.path.join(base, 'replay')], out=out) == 0
-    return {'workspace': os.path.join(base, 'workspace', 'report.html'),
-            'replay': os.path.join(base, 'replay', 'report.html')}
+    """
+    Write the reports under ``base``; return name -> report.html.
+
+    The default sweep, a 20-s synthetic session, a 24-candidate optimisation on a coarse grid
+    and a fleet of three synthetic sessions (the 20-s one and two shorter).
+    """
+    _cli('sweep', '--out', os.path.join(base, 'workspace'))
+    bags = [os.path.join(base, f'session-{s}s.mcap') for s in (20, 8, 12)]
+    for bag, seconds in zip(bags, (20, 8, 12)):
+        _cli('synthetic-bag', bag, '--seconds', str(seconds))
+    _cli('replay', bags[0], '--out', os.path.join(base, 'replay'))
+    with open(os.path.join(base, 'space.yaml'), 'w', encoding='utf-8') as f:
+        f.write(SPACE)
+    _cli('optimize', '--space', os.path.join(base, 'space.yaml'), '--budget', '24',
+         '--batch-size', '8', '--workers', '1', '--grid', '3', '5', '5', '4', '4',
+         '--out', os.path.join(base, 'optimize'))
+    _cli('replay', *bags, '--workers', '1', '--out', os.path.join(base, 'fleet'))
+    return {name: os.path.join(base, name, 'report.html')
+            for name in ('workspace', 'replay', 'optimize', 'fleet')}
 
 
 def main(argv=None):
@@ -77,26 +120,42 @@ def main(argv=None):
     ap.add_argument('--runs', type=int, default=3)
     ap.add_argument('--screenshots', metavar='DIR', help='keep one screenshot per page here')
     ap.add_argument('--figures-in-screenshot', type=int, default=2)
+    ap.add_argument('--keep', metavar='DIR', help='build the reports here and keep them')
     args = ap.parse_args(argv)
     exe = hb.find_chromium()
     if not exe:
         sys.exit('report_bench: no chromium (apt-get install chromium)')
     with tempfile.TemporaryDirectory() as tmp:
+        if args.keep:
+            os.makedirs(args.keep, exist_ok=True)
         pages = ({os.path.basename(os.path.dirname(os.path.abspath(p))) or p: p
-                  for p in args.pages} if args.pages else build_reports(tmp))
+                  for p in args.pages} if args.pages else build_reports(args.keep or tmp))
         browser = hb.Browser(exe)
         try:
             for name, path in pages.items():
-                loads, ready, paints = [], [], []
+                loads, ready, paints, per_figure, every, scrolled = [], [], [], {}, [], {}
                 for run in range(args.runs):
                     visit = browser.open('file://' + os.path.abspath(path),
-                                         wait_for='document.body && document.body.dataset'
-                                                  '.figures', timeout=300)
+                                         wait_for=IN_VIEW_DRAWN, timeout=300)
                     loads.append(visit.load_s)
                     paints.append((visit.evaluate(
                         '(performance.getEntriesByName("first-contentful-paint")[0] || '
                         '{startTime: NaN}).startTime') or float('nan')) / 1000)
                     ready.append(visit.ready_s)
+                    t_nav = time.monotonic() - visit.ready_s
+                    for fid in visit.evaluate(FIGURE_IDS):
+                        t0 = time.monotonic()
+                        visit.evaluate(f'document.getElementById("{fid}").scrollIntoView()')
+                        while not visit.evaluate(DRAWN % fid):
+                            if time.monotonic() - t0 > 300:
+                                sys.exit(f'report_bench: {name}: {fid} never drew')
+                            time.sleep(0.02)
+                        scrolled.setdefault(fid, []).append(time.monotonic() - t0)
+                    every.append(time.monotonic() - t_nav)
+                    visit.evaluate('window.scrollTo(0, 0)')
+                    # Each figure's own drawing time [ms] (Plotly.newPlot to its promise).
+                    for fid, ms in (visit.evaluate('window.sxTimes || {}') or {}).items():
+                        per_figure.setdefault(fid, []).append(ms)
                     errors = visit.console_errors()
                     requests = visit.network_requests()
                     if run == 0 and args.screenshots:
@@ -118,10 +177,18 @@ def main(argv=None):
                 print(f'{name}: {size / 1e6:.2f} MB; first paint {min(paints):.2f}-'
                       f'{max(paints):.2f} s (median {statistics.median(paints):.2f}), '
                       f'load event {min(loads):.2f}-'
-                      f'{max(loads):.2f} s (median {statistics.median(loads):.2f}), every '
-                      f'figure drawn {min(ready):.2f}-{max(ready):.2f} s (median '
-                      f'{statistics.median(ready):.2f}) over {args.runs} runs; console '
+                      f'{max(loads):.2f} s (median {statistics.median(loads):.2f}), figures '
+                      f'in view drawn {min(ready):.2f}-{max(ready):.2f} s (median '
+                      f'{statistics.median(ready):.2f}), every figure drawn (scrolled to '
+                      f'each) {min(every):.2f}-{max(every):.2f} s (median '
+                      f'{statistics.median(every):.2f}) over {args.runs} runs; console '
                       f'errors {len(errors)}, network requests {len(requests)}')
+                if scrolled:
+                    print(f'{name}: wait after scrolling to a figure, range [s]: ' + ', '.join(
+                        f'{fid} {min(t):.2f}-{max(t):.2f}' for fid, t in scrolled.items()))
+                if per_figure:
+                    print(f'{name}: drawing per figure, median [ms]: ' + ', '.join(
+                        f'{fid} {statistics.median(ms):.0f}' for fid, ms in per_figure.items()))
         finally:
             browser.close()
 
