@@ -47,8 +47,8 @@ IN_VIEW_DRAWN = ("document.readyState === 'complete' && (!document.querySelector
                  " || ['rendered', 'failed'].indexOf(document.body.dataset.figures) >= 0)")
 FIGURE_IDS = ("Array.from(document.querySelectorAll('.sx-figure'))"
               '.map(function (d) { return d.id; })')
-DRAWN = ('document.getElementById("%s").dataset.drawn === "yes" && '
-         'document.body.dataset.figures !== "drawing"')
+# A figure's own mark (scrolling to it may bring the next one near, drawn after it).
+DRAWN = 'document.getElementById("%s").dataset.drawn === "yes"'
 
 
 # Before the replay's screenshot: zoom the timeline around its first shaded span and hover
@@ -152,6 +152,8 @@ def main(argv=None):
                             time.sleep(0.02)
                         scrolled.setdefault(fid, []).append(time.monotonic() - t0)
                     every.append(time.monotonic() - t_nav)
+                    while visit.evaluate('document.body.dataset.figures') == 'drawing':
+                        time.sleep(0.02)
                     visit.evaluate('window.scrollTo(0, 0)')
                     # Each figure's own drawing time [ms] (Plotly.newPlot to its promise).
                     for fid, ms in (visit.evaluate('window.sxTimes || {}') or {}).items():

@@ -93,7 +93,10 @@ FIGURE_BOXES = """Array.from(document.querySelectorAll('.sx-figure')).map(functi
   var r = d.getBoundingClientRect();
   return {id: d.id, x: r.left + window.scrollX, y: r.top + window.scrollY, w: r.width,
           h: r.height, drawn: !!d._fullLayout, webgl: d.querySelectorAll('canvas').length,
-          traces: (d.data || []).length};
+          traces: (d.data || []).length,
+          scale: Math.max.apply(null, [0].concat(Array.from(d.querySelectorAll('canvas'))
+            .filter(function (c) { return c.clientWidth > 0; })
+            .map(function (c) { return c.width / c.clientWidth; })))};
 })"""
 
 
@@ -119,13 +122,18 @@ def _check_page(browser, path, expected_figures, name, bundle):
         for fid in expected_figures:
             t0 = time.monotonic()
             visit.evaluate(f'document.getElementById({json.dumps(fid)}).scrollIntoView()')
+            # Its own mark: scrolling to it may bring the next one near, drawn after it.
             while visit.evaluate(f'document.getElementById({json.dumps(fid)}).dataset.drawn '
-                                 "!== 'yes' || document.body.dataset.figures !== 'rendered'"):
+                                 "!== 'yes'"):
                 assert visit.evaluate('document.body.dataset.figures') != 'failed', fid
                 assert time.monotonic() - t0 < 150, f'{fid} not drawn after scrolling to it'
                 time.sleep(0.05)
             drawn_after_scroll[fid] = time.monotonic() - t0
+        while visit.evaluate('document.body.dataset.figures') == 'drawing':
+            assert time.monotonic() - t0 < 150, 'still drawing'
+            time.sleep(0.05)
         visit.evaluate('window.scrollTo(0, 0)')
+        assert visit.evaluate('document.body.dataset.figures') == 'rendered'
         assert visit.console_errors() == []
         assert visit.network_requests() == []
         boxes = visit.evaluate(FIGURE_BOXES)
@@ -139,6 +147,9 @@ def _check_page(browser, path, expected_figures, name, bundle):
             assert hb.ink_fraction(png) > 0.02, f"{b['id']} is blank"
             assert hb.distinct_colours(png) > 40, f"{b['id']} has almost no colours"
             if b['webgl']:
+                # WebGL at the screen's pixel ratio (headless: 1), not plotly's default 2x.
+                assert b['scale'] == pytest.approx(
+                    visit.evaluate('window.devicePixelRatio'), abs=0.02), b
                 # The scene's middle: the WebGL panes and points, not the legend or the
                 # colour bar (plain SVG, drawn even when WebGL fails).
                 from PIL import Image

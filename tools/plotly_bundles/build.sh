@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Rebuild the plotly.js bundles the reports embed, from the npm registry (run by hand when
 # plotly's Python package moves to another plotly.js: the versions must match, see
-# test_reports.py::test_plotly_bundles_match_the_python_package).
+# test_reports.py::test_plotly_bundles_match_the_python_package_and_cannot_close_their_script).
 #   tools/plotly_bundles/build.sh      writes sinaflex_master_analysis/reports/js/*.min.js
 # Needs node and npm. plotly.js's full bundle (in plotly's Python package) parses and runs
 # in 2-5 s on a loaded 2-core machine before a figure can draw; these hold only the trace

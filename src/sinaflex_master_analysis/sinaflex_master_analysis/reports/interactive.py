@@ -17,7 +17,9 @@ import numpy as np
 from sinaflex_master_analysis.reports.html import Markup, escape
 
 PAGE_BUDGET_BYTES = 10 * 1024 * 1024
-CLOUD_POINTS = 24_000         # grid points per 3-D cloud: the shape reads, the page stays small
+# Grid points per 3-D cloud: the shape reads (one per 18 mm voxel for the default grid), and
+# the scene draws in ~1.4 s in software WebGL (24,000: ~1.8 s; an empty scene: ~0.9 s).
+CLOUD_POINTS = 12_000
 TIMELINE_BUCKETS = 3_000      # min/max buckets per handle's timeline (6,000 points)
 PATH_POINTS = 6_000           # points per handle's 3-D path
 MAX_SPANS = 400               # shaded near-singular spans per handle
@@ -53,8 +55,12 @@ _DRAIN_JS = """
     if (k < 0) { state(); return; }
     var item = pending.splice(k, 1)[0], el = document.getElementById(item[0]);
     busy = true; state();
+    // WebGL at the screen's pixel ratio: plotly renders 3-D scenes at 2x by default, four
+    // times the pixels on a 1x screen (and in software rasterisers: headless chromium's).
+    var config = Object.assign({plotGlPixelRatio: Math.min(2, window.devicePixelRatio || 1)},
+                               item[2]);
     var t0 = performance.now();
-    Plotly.newPlot(el, item[1].data, item[1].layout, item[2]).then(function (gd) {
+    Plotly.newPlot(el, item[1].data, item[1].layout, config).then(function (gd) {
       window.sxTimes[item[0]] = Math.round(performance.now() - t0);
       el.dataset.drawn = 'yes';
       if (item[3]) { item[3](gd); }
@@ -150,7 +156,9 @@ class FigureSet:
 
 
 def _layout_3d(title):
-    axis = {'showbackground': True, 'backgroundcolor': '#eceef5'}
+    # At most 5 ticks an axis: a 3-D scene's labels are turned into meshes glyph by glyph on
+    # the CPU, each time the scene is drawn.
+    axis = {'showbackground': True, 'backgroundcolor': '#eceef5', 'nticks': 5}
     return {'title': {'text': text(title), 'font': {'size': 14}},
             'margin': {'l': 0, 'r': 0, 't': 40, 'b': 0},
             'scene': {'xaxis': {'title': {'text': 'x [mm]'}, **axis},
