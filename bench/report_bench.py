@@ -176,8 +176,11 @@ def main(argv=None):
                         print(f'{name}: screenshot {shot}')
                     visit.close()
                 size = os.path.getsize(path)
-                print(f'{name}: {size / 1e6:.2f} MB; first paint {min(paints):.2f}-'
-                      f'{max(paints):.2f} s (median {statistics.median(paints):.2f}), '
+                # Headless chromium sometimes records no first-contentful-paint entry.
+                painted = [p for p in paints if p == p] or [float('nan')]
+                print(f'{name}: {size / 1e6:.2f} MB; first paint {min(painted):.2f}-'
+                      f'{max(painted):.2f} s (median {statistics.median(painted):.2f}, '
+                      f'{len(painted)} runs with one), '
                       f'load event {min(loads):.2f}-'
                       f'{max(loads):.2f} s (median {statistics.median(loads):.2f}), figures '
                       f'in view drawn {min(ready):.2f}-{max(ready):.2f} s (median '
