@@ -49,6 +49,8 @@ FIGURE_IDS = ("Array.from(document.querySelectorAll('.sx-figure'))"
               '.map(function (d) { return d.id; })')
 # A figure's own mark (scrolling to it may bring the next one near, drawn after it).
 DRAWN = 'document.getElementById("%s").dataset.drawn === "yes"'
+SCROLL_TO = ('(function () { var t = performance.now(); '
+             'document.getElementById("%s").scrollIntoView(); return t; })()')
 
 
 # Before the replay's screenshot: zoom the timeline around its first shaded span and hover
@@ -145,12 +147,15 @@ def main(argv=None):
                     t_nav = time.monotonic() - visit.ready_s
                     for fid in visit.evaluate(FIGURE_IDS):
                         t0 = time.monotonic()
-                        visit.evaluate(f'document.getElementById("{fid}").scrollIntoView()')
+                        # The wait on the page's clock: an evaluate waits for the page's
+                        # thread, which may be drawing the next figure by then.
+                        at = visit.evaluate(SCROLL_TO % fid)
                         while not visit.evaluate(DRAWN % fid):
                             if time.monotonic() - t0 > 300:
                                 sys.exit(f'report_bench: {name}: {fid} never drew')
                             time.sleep(0.02)
-                        scrolled.setdefault(fid, []).append(time.monotonic() - t0)
+                        drawn_at = visit.evaluate(f'window.sxDrawnAt["{fid}"]')
+                        scrolled.setdefault(fid, []).append(max(0.0, drawn_at - at) / 1000)
                     every.append(time.monotonic() - t_nav)
                     while visit.evaluate('document.body.dataset.figures') == 'drawing':
                         time.sleep(0.02)

@@ -121,14 +121,18 @@ def _check_page(browser, path, expected_figures, name, bundle):
         drawn_after_scroll = {}
         for fid in expected_figures:
             t0 = time.monotonic()
-            visit.evaluate(f'document.getElementById({json.dumps(fid)}).scrollIntoView()')
+            at = visit.evaluate('(function () { var t = performance.now(); document.'
+                                f'getElementById({json.dumps(fid)}).scrollIntoView(); '
+                                'return t; })()')
             # Its own mark: scrolling to it may bring the next one near, drawn after it.
             while visit.evaluate(f'document.getElementById({json.dumps(fid)}).dataset.drawn '
                                  "!== 'yes'"):
                 assert visit.evaluate('document.body.dataset.figures') != 'failed', fid
                 assert time.monotonic() - t0 < 150, f'{fid} not drawn after scrolling to it'
                 time.sleep(0.05)
-            drawn_after_scroll[fid] = time.monotonic() - t0
+            # On the page's clock (an evaluate waits while the page draws the next one).
+            drawn_after_scroll[fid] = max(0.0, visit.evaluate(
+                f'window.sxDrawnAt[{json.dumps(fid)}]') - at) / 1000
         while visit.evaluate('document.body.dataset.figures') == 'drawing':
             assert time.monotonic() - t0 < 150, 'still drawing'
             time.sleep(0.05)

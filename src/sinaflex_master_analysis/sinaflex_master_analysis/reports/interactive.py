@@ -34,8 +34,9 @@ CONFIG = {'displaylogo': False, 'responsive': True, 'scrollZoom': True}
 # scrolls to it. Each drawn figure's <div> gets data-drawn="yes"; <body> says
 # data-figures="rendered" when every figure near the view has drawn ("drawing" while one is
 # drawn, "failed" for good after an error): for a reader's script, and for the tests.
+# window.sxTimes: each figure's drawing [ms]; window.sxDrawnAt: when it drew (page clock).
 _QUEUE_JS = """
-window.sxQueue = []; window.sxTimes = {};
+window.sxQueue = []; window.sxTimes = {}; window.sxDrawnAt = {};
 window.sxDraw = function (id, fig, config, after) {
   window.sxQueue.push([id, fig, config, after]);
 };
@@ -62,6 +63,7 @@ _DRAIN_JS = """
     var t0 = performance.now();
     Plotly.newPlot(el, item[1].data, item[1].layout, config).then(function (gd) {
       window.sxTimes[item[0]] = Math.round(performance.now() - t0);
+      window.sxDrawnAt[item[0]] = performance.now();
       el.dataset.drawn = 'yes';
       if (item[3]) { item[3](gd); }
       busy = false; state(); setTimeout(next, 0);
