@@ -25,7 +25,10 @@ import headless_browser as hb  # noqa: E402
 from sinaflex_master_analysis.reports.interactive import PAGE_BUDGET_BYTES  # noqa: E402
 
 HOSTILE = '<b>x</b><img src=x onerror="console.error(1)">'
-FIGURES_DRAWN = 'document.body && document.body.dataset.figures'
+# The figures in view drew (or one failed); "drawing" while one near the view is drawn.
+FIGURES_DRAWN = ("document.body && ['rendered', 'failed'].indexOf("
+                 "document.body.dataset.figures) >= 0")
+HOSTILE_FILE = 'a <b>&"x'           # a session (file) name with HTML in it
 
 
 @pytest.fixture(scope='module')
@@ -65,34 +68,75 @@ def _cli(*argv):
 
 
 @pytest.fixture(scope='module')
-def reports(tmp_path_factory):
-    """Write the default sweep (its size matters), a short replay and an optimisation."""
+def reports(tmp_path_factory, cluster):
+    """Write the default sweep (its size matters), a short replay, an optimisation, a fleet."""
     base = tmp_path_factory.mktemp('reports')
     _cli('sweep', '--out', str(base / 'workspace'))
     bag = str(base / 'session.mcap')
     _cli('synthetic-bag', bag, '--seconds', '6', '--rate-hz', '200')
     _cli('replay', bag, '--out', str(base / 'replay'))
+    # A small fleet: the session above and a shorter one, named so a hostile name shows.
+    short = str(base / f'{HOSTILE_FILE}.mcap')
+    _cli('synthetic-bag', short, '--seconds', '2', '--rate-hz', '200')
+    _cli('replay', bag, short, '--no-figures', '--scheduler', cluster.address,
+         '--out', str(base / 'fleet'))
     (base / 'space.yaml').write_text(SPACE)
     _cli('optimize', '--space', str(base / 'space.yaml'), '--budget', '8', '--batch-size', '4',
          '--workers', '1', '--grid', '3', '5', '5', '4', '4', '--out', str(base / 'optimize'))
     return {'workspace': base / 'workspace' / 'report.html',
             'replay': base / 'replay' / 'report.html',
-            'optimize': base / 'optimize' / 'report.html'}
+            'optimize': base / 'optimize' / 'report.html',
+            'fleet': base / 'fleet' / 'report.html'}
 
 
 FIGURE_BOXES = """Array.from(document.querySelectorAll('.sx-figure')).map(function (d) {
   var r = d.getBoundingClientRect();
   return {id: d.id, x: r.left + window.scrollX, y: r.top + window.scrollY, w: r.width,
           h: r.height, drawn: !!d._fullLayout, webgl: d.querySelectorAll('canvas').length,
-          traces: (d.data || []).length};
+          traces: (d.data || []).length,
+          scale: Math.max.apply(null, [0].concat(Array.from(d.querySelectorAll('canvas'))
+            .filter(function (c) { return c.clientWidth > 0; })
+            .map(function (c) { return c.width / c.clientWidth; })))};
 })"""
 
 
-def _check_page(browser, path, expected_figures, name):
+def _check_page(browser, path, expected_figures, name, bundle):
     size = path.stat().st_size
     assert size <= PAGE_BUDGET_BYTES, f'{name}: {size:,} bytes'
     visit = browser.open(path.as_uri(), wait_for=FIGURES_DRAWN, timeout=150)
     try:
+        assert visit.evaluate('document.body.dataset.figures') == 'rendered'
+        # One plotly.js, the smallest bundle with the page's trace types.
+        assert visit.evaluate("Array.from(document.querySelectorAll('script[data-plotly]'))"
+                              ".map(function (s) { return s.dataset.plotly; })") == [bundle]
+        # Figures draw as they come near the view (one viewport height around it): those in
+        # view are drawn, those two viewports further down are not, until scrolled to.
+        view = visit.evaluate('window.innerHeight')
+        for b in visit.evaluate(FIGURE_BOXES):
+            if b['y'] + b['h'] < view:
+                assert b['drawn'], f"{b['id']} is in view and not drawn"
+            elif b['y'] > 2.2 * view:
+                assert not b['drawn'], f"{b['id']} is far below the view and drawn"
+        visible_s = visit.ready_s
+        drawn_after_scroll = {}
+        for fid in expected_figures:
+            t0 = time.monotonic()
+            at = visit.evaluate('(function () { var t = performance.now(); document.'
+                                f'getElementById({json.dumps(fid)}).scrollIntoView(); '
+                                'return t; })()')
+            # Its own mark: scrolling to it may bring the next one near, drawn after it.
+            while visit.evaluate(f'document.getElementById({json.dumps(fid)}).dataset.drawn '
+                                 "!== 'yes'"):
+                assert visit.evaluate('document.body.dataset.figures') != 'failed', fid
+                assert time.monotonic() - t0 < 150, f'{fid} not drawn after scrolling to it'
+                time.sleep(0.05)
+            # On the page's clock (an evaluate waits while the page draws the next one).
+            drawn_after_scroll[fid] = max(0.0, visit.evaluate(
+                f'window.sxDrawnAt[{json.dumps(fid)}]') - at) / 1000
+        while visit.evaluate('document.body.dataset.figures') == 'drawing':
+            assert time.monotonic() - t0 < 150, 'still drawing'
+            time.sleep(0.05)
+        visit.evaluate('window.scrollTo(0, 0)')
         assert visit.evaluate('document.body.dataset.figures') == 'rendered'
         assert visit.console_errors() == []
         assert visit.network_requests() == []
@@ -107,6 +151,9 @@ def _check_page(browser, path, expected_figures, name):
             assert hb.ink_fraction(png) > 0.02, f"{b['id']} is blank"
             assert hb.distinct_colours(png) > 40, f"{b['id']} has almost no colours"
             if b['webgl']:
+                # WebGL at the screen's pixel ratio (headless: 1), not plotly's default 2x.
+                assert b['scale'] == pytest.approx(
+                    visit.evaluate('window.devicePixelRatio'), abs=0.02), b
                 # The scene's middle: the WebGL panes and points, not the legend or the
                 # colour bar (plain SVG, drawn even when WebGL fails).
                 from PIL import Image
@@ -123,8 +170,10 @@ def _check_page(browser, path, expected_figures, name):
             for fid, png in shots.items():
                 with open(os.path.join(keep, f'{name}-{fid}.png'), 'wb') as f:
                     f.write(png)
-        print(f'\n{name}: {size / 1e6:.2f} MB, load event {visit.load_s:.2f} s, every figure '
-              f'drawn {visit.ready_s:.2f} s after navigation', file=sys.stderr)
+        print(f'\n{name}: {size / 1e6:.2f} MB, load event {visit.load_s:.2f} s, the figures '
+              f'in view drawn {visible_s:.2f} s after navigation; scrolled to, each drawn in '
+              + ', '.join(f'{k} {v:.2f} s' for k, v in drawn_after_scroll.items()),
+              file=sys.stderr)
         return visit
     except BaseException:
         visit.close()
@@ -132,7 +181,8 @@ def _check_page(browser, path, expected_figures, name):
 
 
 def test_workspace_report_in_a_browser(browser, reports):
-    visit = _check_page(browser, reports['workspace'], ['ws-1', 'ws-2'], 'workspace')
+    visit = _check_page(browser, reports['workspace'], ['ws-1', 'ws-2'], 'workspace',
+                        'plotly-3d.min.js')
     try:
         # The colour menu: each index recolours every cloud; the iso-plane sliders: one slab
         # visible per plane whichever step is chosen.
@@ -166,7 +216,8 @@ def test_workspace_report_in_a_browser(browser, reports):
 
 
 def test_replay_report_in_a_browser_with_linked_views(browser, reports):
-    visit = _check_page(browser, reports['replay'], ['rp-paths', 'rp-timeline'], 'replay')
+    visit = _check_page(browser, reports['replay'], ['rp-paths', 'rp-timeline'], 'replay',
+                        'plotly-3d.min.js')
     try:
         samples = np.load(reports['replay'].parent / 'samples.npz')
         t0 = min(samples['left_t_ns'][0], samples['right_t_ns'][0])
@@ -212,7 +263,7 @@ def test_replay_report_in_a_browser_with_linked_views(browser, reports):
 
 
 def test_optimize_report_in_a_browser(browser, reports):
-    visit = _check_page(browser, reports['optimize'], ['opt-1'], 'optimize')
+    visit = _check_page(browser, reports['optimize'], ['opt-1'], 'optimize', 'plotly-2d.min.js')
     try:
         record = json.loads((reports['optimize'].parent / 'optimization.json').read_text())
         traces = visit.evaluate("""document.getElementById('opt-1').data.map(function (t) {
@@ -251,6 +302,41 @@ def test_optimize_report_in_a_browser(browser, reports):
                                    ".map(function (e) { return e.textContent; }).join('|')")
         assert 'default design' in label
         assert visit.console_errors() == []
+    finally:
+        visit.close()
+
+
+def test_fleet_report_in_a_browser(browser, reports):
+    visit = _check_page(browser, reports['fleet'], ['fl-1', 'fl-2'], 'fleet', 'plotly-2d.min.js')
+    try:
+        fleet = json.loads((reports['fleet'].parent / 'fleet.json').read_text())
+        names = [s['name'] for s in fleet['sessions']]
+        assert names == ['session', HOSTILE_FILE]
+        # One box per session in each handle's plot, one point per session and handle; the
+        # session names are text (no element made from them).
+        boxes, points, elements = visit.evaluate("""[
+          document.getElementById('fl-1').data.map(function (t) { return t.x; }),
+          document.getElementById('fl-2').data.map(function (t) { return t.x.length; }),
+          document.querySelectorAll('b').length]""")
+        assert len(boxes) == 2 and all(len(x) == 2 for x in boxes) and elements == 0
+        assert points == [2, 2]
+        labels = visit.evaluate("Array.from(document.querySelectorAll('#fl-1 .xtick text'))"
+                                ".map(function (e) { return e.textContent; })")
+        assert HOSTILE_FILE in labels and 'session' in labels
+        # Clicking a session's point opens its own report (a relative link that exists).
+        visit.evaluate("""(function () {
+          var gd = document.getElementById('fl-2');
+          gd.emit('plotly_click', {points: [{customdata: gd.data[0].customdata[1]}]});
+        })()""")
+        deadline = time.monotonic() + 10
+        href = ''
+        while not href.endswith('/report.html') and time.monotonic() < deadline:
+            time.sleep(0.1)
+            href = visit.evaluate('window.location.href')
+        assert href != reports['fleet'].as_uri() and href.endswith('/report.html')
+        from urllib.parse import unquote, urlparse
+        opened = urlparse(href).path
+        assert unquote(opened) == str(reports['fleet'].parent / HOSTILE_FILE / 'report.html')
     finally:
         visit.close()
 
