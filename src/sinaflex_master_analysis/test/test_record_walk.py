@@ -80,3 +80,17 @@ def test_gather_rows_equals_slicing():
     assert rows.shape == (300, 77) and rows.dtype == np.uint8
     assert all(rows[i].tobytes() == data[s:s + 77].tobytes() for i, s in enumerate(starts))
     assert gather_rows(data, starts[:0], 77).shape == (0, 77)
+
+
+def test_compile_walk_compiles_the_signature_the_reader_calls():
+    # The reader walks np.frombuffer(bytes): a read-only array, a numba type of its own. If
+    # compile_walk (scripts/setup) left it out, every fresh install compiled it in its first
+    # replay.
+    from sinaflex_master_analysis.bag.record_walk import compile_walk, gather_rows
+    compile_walk()
+    before = (len(walk_records.signatures), len(gather_rows.signatures))
+    chunk = np.frombuffer(VALID, np.uint8)
+    assert not chunk.flags.writeable
+    walk_records(chunk, OP_MESSAGE)
+    gather_rows(chunk, np.zeros(3, np.int64), 9)
+    assert (len(walk_records.signatures), len(gather_rows.signatures)) == before

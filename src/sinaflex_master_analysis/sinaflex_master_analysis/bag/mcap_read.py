@@ -410,7 +410,10 @@ class McapScan:
             n = _U64.unpack_from(buf, o)[0]
             if o + 8 + n > b1:
                 raise ValueError('its records run past the chunk')
-            data = decompress_bounded(compression, memoryview(buf)[o + 8:o + 8 + n], usize,
+            # A copy (slicing an mmap gives bytes), never a view: a view still referenced
+            # when the walk ends (a traceback's frame, with the collector paused) makes
+            # closing the mmap fail with BufferError.
+            data = decompress_bounded(compression, buf[o + 8:o + 8 + n], usize,
                                       self.max_chunk_bytes)
         except (ValueError, struct.error, UnicodeDecodeError) as exc:
             raise _Broken(rec_start, f'chunk cannot be read: {exc}', b1) from None

@@ -85,6 +85,9 @@ def gather_rows(data, starts, length):
 
 def compile_walk() -> None:
     """Compile (or load from numba's cache) the walk and the gather; scripts/setup calls it."""
-    data = np.zeros(9, np.uint8)
-    walk_records(data, 5)
-    gather_rows(data, np.zeros(1, np.int64), 9)
+    # The reader hands over read-only arrays (np.frombuffer of a chunk's bytes), a type of
+    # its own for numba: compiled here too, so that no replay compiles (seconds, and a first
+    # replay on a fresh install must not differ from the others).
+    for data in (np.zeros(9, np.uint8), np.frombuffer(bytes(9), np.uint8)):
+        walk_records(data, 5)
+        gather_rows(data, np.zeros(1, np.int64), 9)
