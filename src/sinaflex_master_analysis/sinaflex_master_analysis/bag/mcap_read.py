@@ -30,6 +30,7 @@ MAGIC = b'\x89MCAP0\r\n'
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_CHUNK_INDEX, OP_METADATA, OP_DATA_END = 0x08, 0x0C, 0x0F
 MAX_CHUNK_BYTES = 1 << 30
+MAX_LOG_TIME_NS = (1 << 63) - 1     # rosbag2's times are int64 nanoseconds
 MAX_COMPRESSION_RATIO = 1000
 COMPRESSIONS = ('', 'zstd', 'lz4')
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
@@ -78,9 +79,17 @@ class Channel:
 
 
 class _Broken(Exception):
-    def __init__(self, start, reason, end=None):
+    """
+    A damaged record: where it starts, why, and where reading may go on (None: resync).
+
+    ``lost``: the messages known lost, when the record says (else the chunk index tells);
+    ``recovered``: messages of a damaged chunk that were read before its damage.
+    """
+
+    def __init__(self, start, reason, end=None, lost=None, recovered=0):
         super().__init__(reason)
         self.start, self.reason, self.end = start, reason, end
+        self.lost, self.recovered = lost, recovered
 
 
 def _string(buf, o):
@@ -248,13 +257,18 @@ class McapScan:
                         self._handle(op, buf[b0:b1])
                     except (struct.error, UnicodeDecodeError, IndexError) as exc:
                         raise _Broken(o, f'malformed record (opcode 0x{op:02x}): {exc}',
-                                      b1) from None
+                                      b1, 1 if op == OP_MESSAGE else None) from None
                 o = good = b1
             except _Broken as broken:
                 resume = broken.end if broken.end is not None else self._resync(buf, size,
                                                                                 broken.start)
-                self.damage.append(Damage(broken.start, resume, broken.reason,
-                                          self._lost_in(broken.start, resume)))
+                lost = broken.lost
+                if lost is None:
+                    # The chunk index counts the whole chunk; what was read before the
+                    # damage is not lost.
+                    lost = self._lost_in(broken.start, resume)
+                    lost = None if lost is None else max(0, lost - broken.recovered)
+                self.damage.append(Damage(broken.start, resume, broken.reason, lost))
                 o = good = resume
             if self.on_progress is not None and o - reported > (1 << 20):
                 self.on_progress(o - reported)
@@ -307,8 +321,9 @@ class McapScan:
         """Messages of the chunks inside [start, end), as the chunk index counts them."""
         if not self.chunk_starts:
             return None
-        counts = [n for c, n in self.chunk_starts if start <= c < end and n is not None]
-        return sum(counts) if counts else None
+        counts = [n for c, n in self.chunk_starts if start <= c < end]
+        # One chunk without a count makes the total unknown (a partial sum would under-count).
+        return sum(counts) if counts and None not in counts else None
 
     def _read_summary(self, buf, size):
         """Chunk offsets, schemas and channels from an intact summary section (else none)."""
@@ -348,6 +363,10 @@ class McapScan:
         """(chunk start, its message count from the message indexes, or None)."""
         chunk_start = _U64.unpack_from(body, 16)[0]
         n = _U32.unpack_from(body, 32)[0]
+        if n == 0:
+            # An empty map means no message index was written (the spec's "not available"),
+            # not "no messages".
+            return chunk_start, None
         count = 0
         try:
             for k in range(n // 10):
@@ -382,13 +401,15 @@ class McapScan:
 
     def _handle(self, op, body):
         if op == OP_MESSAGE:
-            cid = _U16.unpack_from(body, 0)[0]
+            cid, _, log_time, _ = _MSG_HEAD.unpack_from(body, 0)
             if not self._known_channel(cid):
                 raise struct.error(f'message on undeclared channel {cid}')
+            if log_time > MAX_LOG_TIME_NS:
+                raise struct.error(f'log time {log_time} ns is past 2**63 - 1 (rosbag2 times '
+                                   f'are int64)')
             self.counts[cid] = self.counts.get(cid, 0) + 1
             ch = self._wanted_ids.get(cid)
             if ch is not None:
-                _, _, log_time, _ = _MSG_HEAD.unpack_from(body, 0)
                 self.on_message(ch, log_time, bytes(body[22:]))
         elif op == OP_SCHEMA:
             s = _parse_schema(body)
@@ -419,12 +440,15 @@ class McapScan:
             raise _Broken(rec_start, f'chunk cannot be read: {exc}', b1) from None
         if crc and zlib.crc32(data) != crc:
             raise _Broken(rec_start, 'chunk CRC mismatch (corrupted data)', b1)
+        before = sum(self.counts.values())
         try:
             self._chunk_records(bytes(data), rec_start)
         except _Broken as broken:
-            raise _Broken(rec_start, broken.reason, b1) from None
+            raise _Broken(rec_start, broken.reason, b1,
+                          recovered=sum(self.counts.values()) - before) from None
         except (struct.error, UnicodeDecodeError, IndexError) as exc:
-            raise _Broken(rec_start, f'malformed record in chunk: {exc}', b1) from None
+            raise _Broken(rec_start, f'malformed record in chunk: {exc}', b1,
+                          recovered=sum(self.counts.values()) - before) from None
 
     def _chunk_records(self, data, rec_start):
         """
@@ -433,22 +457,29 @@ class McapScan:
         The compiled walk (bag/record_walk.py) finds every record; the Schema and Channel
         records are then taken in file order, and the Message records between two of them
         in bulk, with the channels declared so far. The wanted messages are handed over when
-        the chunk ends, or at the damage (what precedes it is not lost). Messages on
-        undeclared channels are skipped and counted as one damage of the chunk.
+        the chunk ends, or at the damage (what precedes it is not lost). Counted as one
+        damage of the chunk, the chunk's other records kept: messages on undeclared
+        channels, messages whose log time is past int64 (a time rosbag2 cannot have; read
+        as int64 it would wrap to a wrong, negative one), and Schema, Channel or Metadata
+        records that cannot be parsed (the walk found their framing intact, so the records
+        after them are still where their lengths say).
         """
         chunk = np.frombuffer(data, dtype=np.uint8)
         ops, starts, ends, cids, log_times, status, bad_op = walk_records(chunk, OP_MESSAGE)
         found = []          # (channel ids, log times, payload starts, payload ends) arrays
-        undeclared = {}
+        skipped = {'undeclared': {}, 'late': 0, 'malformed': []}
         others = np.flatnonzero(ops != OP_MESSAGE).tolist()
         first = 0
         try:
             for k in others + [len(ops)]:
                 if k > first:
                     self._messages(cids[first:k], log_times[first:k], starts[first:k],
-                                   ends[first:k], found, undeclared)
+                                   ends[first:k], found, skipped)
                 if k < len(ops) and ops[k] != OP_DATA_END:
-                    self._handle(int(ops[k]), data[starts[k]:ends[k]])
+                    try:
+                        self._handle(int(ops[k]), data[starts[k]:ends[k]])
+                    except (struct.error, UnicodeDecodeError, IndexError) as exc:
+                        skipped['malformed'].append(f'opcode 0x{int(ops[k]):02x} ({exc})')
                 first = k + 1
             if status == WALK_TRUNCATED_HEADER:
                 raise _Broken(rec_start, 'truncated record header in chunk')
@@ -460,27 +491,41 @@ class McapScan:
         finally:
             if found:
                 self._deliver(data, chunk, found)
-        if undeclared:
-            ids = ', '.join(f'{c} ({n})' for c, n in sorted(undeclared.items()))
-            self.damage.append(Damage(rec_start, rec_start, f'messages on undeclared '
-                                                            f'channel ids (count): {ids}',
-                                      sum(undeclared.values())))
+        reasons, lost = [], 0
+        if skipped['undeclared']:
+            ids = ', '.join(f'{c} ({n})' for c, n in sorted(skipped['undeclared'].items()))
+            reasons.append(f'messages on undeclared channel ids (count): {ids}')
+            lost += sum(skipped['undeclared'].values())
+        if skipped['late']:
+            reasons.append(f"{skipped['late']} message(s) with a log time past 2**63 - 1 ns "
+                           f"(rosbag2 times are int64)")
+            lost += skipped['late']
+        if skipped['malformed']:
+            reasons.append(f"malformed record(s) skipped: {'; '.join(skipped['malformed'])}")
+        if reasons:
+            self.damage.append(Damage(rec_start, rec_start, '; '.join(reasons), lost))
 
-    def _messages(self, cids, log_times, starts, ends, found, undeclared):
+    def _messages(self, cids, log_times, starts, ends, found, skipped):
         """Count a run of Message records per channel; keep the wanted ones' offsets."""
+        late = log_times > np.uint64(MAX_LOG_TIME_NS)
+        if late.any():
+            skipped['late'] += int(late.sum())
+            cids, log_times, starts, ends = (a[~late] for a in (cids, log_times, starts, ends))
         counts, wanted = self.counts, self._wanted_ids
         ids, n_per_id = np.unique(cids, return_counts=True)
-        keep = None
+        keep = []
         for cid, n in zip(ids.tolist(), n_per_id.tolist()):
-            if cid in wanted:
+            # A channel declared only in the summary is declared (and maybe wanted) by
+            # _known_channel when its first message comes: ask whether it is wanted after.
+            if cid in counts or self._known_channel(cid):
                 counts[cid] += n
-                keep = True
-            elif cid in counts or self._known_channel(cid):
-                counts[cid] += n
+                if cid in wanted:
+                    keep.append(cid)
             else:
+                undeclared = skipped['undeclared']
                 undeclared[cid] = undeclared.get(cid, 0) + n
         if keep:
-            mine = np.isin(cids, [c for c in ids.tolist() if c in wanted])
+            mine = np.isin(cids, keep) if len(keep) < len(ids) else slice(None)
             found.append((cids[mine], log_times[mine].astype(np.int64),
                           starts[mine] + MESSAGE_HEAD_BYTES, ends[mine]))
 
