@@ -437,3 +437,36 @@ def test_a_first_read_that_compiles_the_walk_closes_its_file(tmp_path, typestore
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == [str(sum(read_with_mcap(path)[0].values())), '0']
     assert Path(tmp_path / 'numba-cache').is_dir()
+
+
+@pytest.mark.parametrize('op', [0x80, 0x03], ids=['unknown-opcode', 'zero-length-schema'])
+def test_a_chunk_of_tiny_records_costs_memory_in_proportion_to_the_chunk(tmp_path, op):
+    # 8 MiB of 9-byte records (zstd, within the 1000x ratio: 8 KiB of noise pads it) in a
+    # 9 KiB file: the walk skips unknown records and counts Schemas too short to parse, so
+    # memory stays a small multiple of the chunk (it was a Python list entry and a call per
+    # record: over 20x the chunk, and seconds).
+    import tracemalloc
+    size = 8 << 20
+    noise = np.random.default_rng(5).integers(0, 256, size // 900, np.uint8).tobytes()
+    defs = [schema_rec(), channel_rec(1, MOTOR)]
+    path = tmp_path / 'tiny.mcap'
+    path.write_bytes(mcap_bytes([chunk_rec(defs), chunk_rec([rec(0x80, noise),
+                                                             rec(op, b'') * (size // 9)],
+                                                            'zstd'),
+                                 chunk_rec(defs)]))
+    assert path.stat().st_size < 64 << 10
+    warm = tmp_path / 'warm.mcap'                # imports and numba's cache, not counted
+    warm.write_bytes(mcap_bytes([chunk_rec(defs + [rec(op, b'')])]))
+    read_with_replay(warm)
+    tracemalloc.start()
+    try:
+        counts, _, damage = read_with_replay(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 5 * size, f'{peak / size:.1f} x the chunk'
+    if op == 0x80:
+        assert damage == []
+    else:
+        (d,) = damage
+        assert f'{size // 9:,} malformed' in d['reason'] and d['messages_lost'] == 0

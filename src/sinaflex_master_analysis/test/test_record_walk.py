@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from sinaflex_master_analysis.bag.record_walk import (WALK_OK, WALK_PAST_END, WALK_SHORT_MESSAGE,
+                                                      WALK_TOO_MANY_DEFINITIONS,
                                                       WALK_TRUNCATED_HEADER, walk_records)
 
 OP_MESSAGE = 5
@@ -19,29 +20,48 @@ def message(cid, seq, log_time, payload):
     return record(OP_MESSAGE, struct.pack('<HIQQ', cid, seq, log_time, log_time + 1) + payload)
 
 
-def reference_walk(data):
-    """Read the MCAP record layout with struct, one record at a time."""
-    out, o = [], 0
+SHORTEST_BODY = {3: 14, 4: 16, 0x0C: 8}      # Schema, Channel, Metadata
+
+
+def reference_walk(data, max_definitions=1 << 17):
+    """
+    Read the MCAP record layout with struct, one record at a time.
+
+    Returns (Message, Schema, Channel and Metadata records, status, records of other
+    opcodes, records too short for their fields).
+    """
+    out, o, skipped, short, definitions = [], 0, 0, 0, 0
     while o < len(data):
         if o + 9 > len(data):
-            return out, WALK_TRUNCATED_HEADER
+            return out, WALK_TRUNCATED_HEADER, skipped, short
         op, length = struct.unpack_from('<BQ', data, o)
         b0 = o + 9
         if length > len(data) - b0:
-            return out, WALK_PAST_END
+            return out, WALK_PAST_END, skipped, short
+        o = b0 + length
         if op == OP_MESSAGE and length < 22:
-            return out, WALK_SHORT_MESSAGE
+            return out, WALK_SHORT_MESSAGE, skipped, short
+        if op in SHORTEST_BODY:
+            if length < SHORTEST_BODY[op]:
+                short += 1
+                continue
+            if definitions == max_definitions:
+                return out, WALK_TOO_MANY_DEFINITIONS, skipped, short
+            definitions += 1
+        elif op != OP_MESSAGE:
+            skipped += 1
+            continue
         cid, log_time = (0, 0) if op != OP_MESSAGE else \
             (struct.unpack_from('<H', data, b0)[0], struct.unpack_from('<Q', data, b0 + 6)[0])
         out.append((op, b0, b0 + length, cid, log_time))
-        o = b0 + length
-    return out, WALK_OK
+    return out, WALK_OK, skipped, short
 
 
-def walked(data):
-    ops, b0, b1, cids, times, status, _ = walk_records(np.frombuffer(data, np.uint8), OP_MESSAGE)
+def walked(data, *limit):
+    ops, b0, b1, cids, times, status, _, skipped, short = walk_records(
+        np.frombuffer(data, np.uint8), OP_MESSAGE, *limit)
     return list(zip(ops.tolist(), b0.tolist(), b1.tolist(), cids.tolist(), times.tolist())), \
-        status
+        status, skipped, short
 
 
 rng = np.random.default_rng(3)
@@ -53,8 +73,13 @@ def random_message(k):
     return message(int(rng.integers(1, 65535)), k, log_time, payload)
 
 
-VALID = b''.join([record(3, b'schema body'), record(4, b'channel')]
+VALID = b''.join([record(3, b'a schema body.'), record(4, b'a channel body..')]
                  + [random_message(k) for k in range(200)] + [record(0x0F, b'')])
+# Records a reader skips or cannot use: unknown opcodes (zero-length too), Schema, Channel
+# and Metadata bodies shorter than their fields, between valid ones.
+ODD = b''.join([record(0x80, b''), record(0x00, b''), record(3, b''), record(4, b'x' * 15),
+                record(0x0C, b'x' * 7), record(0x0C, b'x' * 8), random_message(0),
+                record(0x0F, b'')])
 
 
 @pytest.mark.parametrize('data', [
@@ -65,11 +90,20 @@ VALID = b''.join([record(3, b'schema body'), record(4, b'channel')]
     VALID + struct.pack('<BQ', 4, 2**64 - 1),             # a length that wraps
     VALID + record(OP_MESSAGE, b'\0' * 21),               # a message shorter than its header
     VALID[:1000],                                         # cut anywhere
+    ODD + VALID + ODD,
 ], ids=['valid', 'empty', 'truncated-header', 'past-end', 'huge-length', 'short-message',
-        'cut'])
+        'cut', 'skipped-and-short'])
 def test_the_compiled_walk_reads_what_struct_reads(data):
     assert walked(data) == reference_walk(data)
-    assert len(reference_walk(VALID)[0]) == 203
+    assert len(reference_walk(VALID)[0]) == 202
+    assert reference_walk(ODD)[2:] == (3, 3)
+
+
+def test_the_walk_stops_at_too_many_definitions():
+    data = record(3, b's' * 14) * 5 + VALID
+    assert walked(data, 4) == reference_walk(data, 4)
+    assert walked(data, 4)[1] == WALK_TOO_MANY_DEFINITIONS and len(walked(data, 4)[0]) == 4
+    assert walked(data, 7)[1] == WALK_OK
 
 
 def test_gather_rows_equals_slicing():

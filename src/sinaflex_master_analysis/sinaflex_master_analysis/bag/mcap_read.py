@@ -22,8 +22,9 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from sinaflex_master_analysis.bag.record_walk import (MESSAGE_HEAD_BYTES, WALK_PAST_END,
-                                                      WALK_SHORT_MESSAGE,
+from sinaflex_master_analysis.bag.record_walk import (MAX_DEFINITIONS, MESSAGE_HEAD_BYTES,
+                                                      WALK_PAST_END, WALK_SHORT_MESSAGE,
+                                                      WALK_TOO_MANY_DEFINITIONS,
                                                       WALK_TRUNCATED_HEADER, walk_records)
 
 MAGIC = b'\x89MCAP0\r\n'
@@ -462,12 +463,15 @@ class McapScan:
         channels, messages whose log time is past int64 (a time rosbag2 cannot have; read
         as int64 it would wrap to a wrong, negative one), and Schema, Channel or Metadata
         records that cannot be parsed (the walk found their framing intact, so the records
-        after them are still where their lengths say).
+        after them are still where their lengths say). Records of other opcodes are skipped
+        by the walk, as readers skip unknown records.
         """
         chunk = np.frombuffer(data, dtype=np.uint8)
-        ops, starts, ends, cids, log_times, status, bad_op = walk_records(chunk, OP_MESSAGE)
+        ops, starts, ends, cids, log_times, status, bad_op, _, n_short = walk_records(
+            chunk, OP_MESSAGE)
         found = []          # (channel ids, log times, payload starts, payload ends) arrays
-        skipped = {'undeclared': {}, 'late': 0, 'malformed': []}
+        skipped = {'undeclared': {}, 'late': 0, 'malformed': n_short,
+                   'first': 'shorter than its fields' if n_short else None}
         others = np.flatnonzero(ops != OP_MESSAGE).tolist()
         first = 0
         try:
@@ -479,7 +483,9 @@ class McapScan:
                     try:
                         self._handle(int(ops[k]), data[starts[k]:ends[k]])
                     except (struct.error, UnicodeDecodeError, IndexError) as exc:
-                        skipped['malformed'].append(f'opcode 0x{int(ops[k]):02x} ({exc})')
+                        skipped['malformed'] += 1
+                        skipped['first'] = skipped['first'] or \
+                            f'opcode 0x{int(ops[k]):02x}: {exc}'
                 first = k + 1
             if status == WALK_TRUNCATED_HEADER:
                 raise _Broken(rec_start, 'truncated record header in chunk')
@@ -488,6 +494,9 @@ class McapScan:
                                          f'of the chunk')
             if status == WALK_SHORT_MESSAGE:
                 raise _Broken(rec_start, 'message record shorter than its header')
+            if status == WALK_TOO_MANY_DEFINITIONS:
+                raise _Broken(rec_start, f'over {MAX_DEFINITIONS:,} Schema, Channel and '
+                                         f'Metadata records in one chunk')
         finally:
             if found:
                 self._deliver(data, chunk, found)
@@ -501,7 +510,8 @@ class McapScan:
                            f"(rosbag2 times are int64)")
             lost += skipped['late']
         if skipped['malformed']:
-            reasons.append(f"malformed record(s) skipped: {'; '.join(skipped['malformed'])}")
+            reasons.append(f"{skipped['malformed']:,} malformed Schema, Channel or Metadata "
+                           f"record(s) skipped (first: {skipped['first']})")
         if reasons:
             self.damage.append(Damage(rec_start, rec_start, '; '.join(reasons), lost))
 
