@@ -38,12 +38,16 @@ def typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def joint_state(ts, stamp_ns, names, positions):
-    """Serialise a JointState with rosbags (a CDR writer that is not the project's)."""
+def joint_state(ts, stamp_ns, names, positions, sec_nanosec=None):
+    """
+    Serialise a JointState with rosbags (a CDR writer that is not the project's).
+
+    ``sec_nanosec`` overrides the stamp's two fields as they go on the wire.
+    """
     Time = ts.types['builtin_interfaces/msg/Time']
     Header = ts.types['std_msgs/msg/Header']
-    msg = ts.types[JS](header=Header(stamp=Time(sec=stamp_ns // 10**9,
-                                                nanosec=stamp_ns % 10**9), frame_id='base'),
+    sec, nanosec = sec_nanosec or divmod(stamp_ns, 10**9)
+    msg = ts.types[JS](header=Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id='base'),
                        name=list(names), position=np.asarray(positions, float),
                        velocity=np.zeros(0), effort=np.zeros(0))
     return bytes(ts.serialize_cdr(msg, JS))
@@ -470,3 +474,52 @@ def test_a_chunk_of_tiny_records_costs_memory_in_proportion_to_the_chunk(tmp_pat
     else:
         (d,) = damage
         assert f'{size // 9:,} malformed' in d['reason'] and d['messages_lost'] == 0
+
+
+def test_a_stamp_that_is_not_a_time_is_rejected_as_the_node_rejects_it(tmp_path, typestore):
+    # nanosec >= 1e9 (or sec < 0) is INVALID_STAMP for the node. As one integer, sec - 1 and
+    # nanosec + 1e9 are the same nanoseconds as a valid stamp: the replay must not accept it.
+    from mcap.writer import Writer
+    from sinaflex_master_kinematics.core.geometry import load_geometry
+    from sinaflex_master_kinematics.core.monitor import SampleValidator
+    from sinaflex_master_kinematics.sim.trajectory import driver_readings
+    geometry = load_geometry()
+    path = tmp_path / 'stamps.mcap'
+    bad = {3: 'nanosec', 11: 'nanosec', 12: 'negative', 40: 'nanosec'}
+    with open(path, 'wb') as f:
+        w = Writer(f, chunk_size=4096)
+        w.start('ros2', 'test_hostile_chunks')
+        js = w.register_schema(JS, 'ros2msg', schema_text(typestore).encode())
+        motor, encoder = (w.register_channel(t, 'cdr', js) for t in (MOTOR, ENCODER))
+        for k in range(60):
+            t = T0_NS + k * 10_000_000
+            q_motor, q_encoder = driver_readings(geometry, 'left', k / 100)
+            sec, nanosec = divmod(t, 10**9)
+            fields = {'nanosec': (sec - 1, nanosec + 10**9), 'negative': (-1, nanosec),
+                      None: None}[bad.get(k)]
+            w.add_message(motor, t, joint_state(typestore, t, MOTOR_NAMES, q_motor, fields), t)
+            w.add_message(encoder, t + 100_000, joint_state(typestore, t + 100_000,
+                                                            ENCODER_NAMES, q_encoder),
+                          t + 100_000)
+        w.finish()
+    # The node's own check of every message, as mcap-ros2 decodes it.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    expected = {}
+    validators = {MOTOR: SampleValidator(geometry, 'motor'),
+                  ENCODER: SampleValidator(geometry, 'encoder')}
+    with open(path, 'rb') as f:
+        for schema, channel, m in make_reader(f).iter_messages():
+            msg = DecoderFactory().decoder_for('cdr', schema)(m.data)
+            out = validators[channel.topic].check(msg.header.stamp.sec,
+                                                  msg.header.stamp.nanosec, tuple(msg.name),
+                                                  list(msg.position))
+            if hasattr(out, 'reason'):
+                expected[out.reason] = expected.get(out.reason, 0) + 1
+    assert expected == {'invalid_stamp': len(bad)}
+    code = main(['replay', str(path), '--out', str(tmp_path / 'r'), '--no-figures',
+                 '--handle', 'left'], out=io.StringIO())
+    summary = json.loads((tmp_path / 'r' / 'summary.json').read_text())
+    assert code == 0
+    rejected = summary['handles']['left']['rejected']
+    assert rejected.get('invalid_stamp', 0) == len(bad), rejected

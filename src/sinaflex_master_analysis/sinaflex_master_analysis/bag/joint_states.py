@@ -17,9 +17,25 @@ import numpy as np
 from sinaflex_master_kinematics.wire.joint_state_cdr import decode_joint_state
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
+NS_PER_S = 1_000_000_000
+NOT_A_TIME_NS = -1      # a stamp whose nanosec is 1e9 or more: negative, so never a time
 JOINT_STATE_FIELDS = [('std_msgs/Header', 'header'), ('string[]', 'name'),
                       ('float64[]', 'position'), ('float64[]', 'velocity'),
                       ('float64[]', 'effort')]
+
+
+def wire_stamp_ns(sec, nanosec):
+    """
+    Return header.stamp (sec, nanosec) as integer nanoseconds, negative if it is not a time.
+
+    The node rejects nanosec >= 1e9 as INVALID_STAMP, but sec * 1e9 + nanosec would merge it
+    into a valid-looking time (sec - 1 and nanosec + 1e9 are the same nanoseconds): such a
+    stamp becomes NOT_A_TIME_NS, which check and check_block reject as INVALID_STAMP too (as
+    they do any negative stamp). Ints or int64 arrays alike.
+    """
+    if isinstance(nanosec, np.ndarray):
+        return np.where(nanosec < NS_PER_S, sec * NS_PER_S + nanosec, NOT_A_TIME_NS)
+    return sec * NS_PER_S + nanosec if nanosec < NS_PER_S else NOT_A_TIME_NS
 
 
 def top_level_fields(schema_text: str):
@@ -86,7 +102,7 @@ def decode_joint_state_rows(rows):
         fixed[a:b] = True
     match = (rows[:, fixed] == rows[0, fixed]).all(axis=1)
     st = np.ascontiguousarray(rows[:, 4:12]).view('<i4')
-    stamps = st[:, 0].astype(np.int64) * 1_000_000_000 + st[:, 1].view('<u4').astype(np.int64)
+    stamps = wire_stamp_ns(st[:, 0].astype(np.int64), st[:, 1].view('<u4').astype(np.int64))
     off, n = tmpl['offsets'][0]
     positions = np.ascontiguousarray(rows[:, off:off + 8 * n]).view('<f8').astype(float)
     return match, stamps, tuple(tmpl['name']), positions
@@ -127,7 +143,7 @@ def decode_joint_states_bulk(payloads, log_times):
         except ValueError as exc:
             malformed[i] = str(exc)
             continue
-        stamps[i] = d['sec'] * 1_000_000_000 + d['nanosec']
+        stamps[i] = wire_stamp_ns(d['sec'], d['nanosec'])
         names[i] = tuple(d['name'])
         positions[i] = d['position']
     return JointStateBatch(np.asarray(log_times, dtype=np.int64), stamps, names, positions,

@@ -30,7 +30,7 @@ from sinaflex_master_analysis.replay.workers import run_per_handle  # noqa: F401
 from sinaflex_master_analysis.bag.joint_states import (JOINT_STATE, JointStateBatch,
                                                        decode_joint_state_rows,
                                                        decode_joint_states_bulk,
-                                                       is_exact_joint_state)
+                                                       is_exact_joint_state, wire_stamp_ns)
 from sinaflex_master_analysis.bag.layout import resolve_bag
 from sinaflex_master_analysis.bag.mcap_read import MAX_CHUNK_BYTES, BagError, McapScan
 from sinaflex_master_analysis.bag.record_walk import gather_rows
@@ -258,7 +258,7 @@ def _library_decode(schema, payloads, times):
     for i, p in enumerate(payloads):
         try:
             m = decoder(p)
-            stamps[i] = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            stamps[i] = wire_stamp_ns(m.header.stamp.sec, m.header.stamp.nanosec)
             names[i] = tuple(m.name)
             positions[i] = np.asarray(m.position, dtype=float)
         except Exception as exc:  # noqa: BLE001 - any decoder failure = malformed message
