@@ -38,7 +38,7 @@ def typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def joint_state(ts, stamp_ns, names, positions, sec_nanosec=None):
+def joint_state(ts, stamp_ns, names, positions, sec_nanosec=None, frame_id='base'):
     """
     Serialise a JointState with rosbags (a CDR writer that is not the project's).
 
@@ -47,7 +47,7 @@ def joint_state(ts, stamp_ns, names, positions, sec_nanosec=None):
     Time = ts.types['builtin_interfaces/msg/Time']
     Header = ts.types['std_msgs/msg/Header']
     sec, nanosec = sec_nanosec or divmod(stamp_ns, 10**9)
-    msg = ts.types[JS](header=Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id='base'),
+    msg = ts.types[JS](header=Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame_id),
                        name=list(names), position=np.asarray(positions, float),
                        velocity=np.zeros(0), effort=np.zeros(0))
     return bytes(ts.serialize_cdr(msg, JS))
@@ -523,3 +523,52 @@ def test_a_stamp_that_is_not_a_time_is_rejected_as_the_node_rejects_it(tmp_path,
     assert code == 0
     rejected = summary['handles']['left']['rejected']
     assert rejected.get('invalid_stamp', 0) == len(bad), rejected
+
+
+def test_payload_lengths_and_name_orders_varying_per_message_replay_the_same(tmp_path,
+                                                                            typestore):
+    # The same samples twice: once with one layout per topic, once with frame_id lengths
+    # and the encoder's name order changing from message to message (so its payloads fall
+    # into many (k, L) blocks, and rows of one length into several templates). The node's
+    # rules do not depend on either: every replayed number must be the same.
+    from mcap.writer import Writer
+    from sinaflex_master_kinematics.core.geometry import load_geometry
+    from sinaflex_master_kinematics.sim.trajectory import driver_readings
+    geometry = load_geometry()
+    orders = [(0, 1, 2, 3), (3, 2, 1, 0), (1, 0, 3, 2), (2, 3, 0, 1)]
+
+    def write(path, varying):
+        with open(path, 'wb') as f:
+            w = Writer(f, chunk_size=3000)
+            w.start('ros2', 'test_hostile_chunks')
+            js = w.register_schema(JS, 'ros2msg', schema_text(typestore).encode())
+            motor, encoder = (w.register_channel(t, 'cdr', js) for t in (MOTOR, ENCODER))
+            for k in range(120):
+                t = T0_NS + k * 10_000_000
+                q_motor, q_encoder = driver_readings(geometry, 'left', k / 100)
+                order = orders[k % 4] if varying else orders[0]
+                frame = 'b' * (k % 7) if varying else 'base'
+                w.add_message(motor, t, joint_state(typestore, t, MOTOR_NAMES, q_motor,
+                                                    frame_id=frame), t)
+                w.add_message(encoder, t + 100_000, joint_state(
+                    typestore, t + 100_000, [ENCODER_NAMES[i] for i in order],
+                    [q_encoder[i] for i in order], frame_id=frame[::-1] + 'x' * (k % 3)),
+                    t + 100_000)
+            w.finish()
+        return path
+
+    results = []
+    for varying in (False, True):
+        bag = write(tmp_path / f'{varying}.mcap', varying)
+        out = tmp_path / f'r{varying}'
+        assert main(['replay', str(bag), '--out', str(out), '--no-figures', '--handle',
+                     'left'], out=io.StringIO()) == 0
+        summary = json.loads((out / 'summary.json').read_text())
+        results.append((summary['handles']['left'], dict(np.load(out / 'samples.npz'))))
+    (fixed, fixed_arrays), (varied, varied_arrays) = results
+    assert fixed['paired_samples'] >= 100
+    for key in ('paired_samples', 'rejected', 'noted', 'manipulability', 'translational'):
+        assert varied[key] == fixed[key], key
+    assert varied_arrays.keys() == fixed_arrays.keys()
+    for key, value in fixed_arrays.items():
+        assert np.array_equal(varied_arrays[key], value), key
