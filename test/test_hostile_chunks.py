@@ -525,8 +525,8 @@ def test_a_stamp_that_is_not_a_time_is_rejected_as_the_node_rejects_it(tmp_path,
     assert rejected.get('invalid_stamp', 0) == len(bad), rejected
 
 
-def test_payload_lengths_and_name_orders_varying_per_message_replay_the_same(tmp_path,
-                                                                            typestore):
+def test_payload_lengths_and_name_orders_varying_per_message_replay_the_same(
+        tmp_path, typestore):
     # The same samples twice: once with one layout per topic, once with frame_id lengths
     # and the encoder's name order changing from message to message (so its payloads fall
     # into many (k, L) blocks, and rows of one length into several templates). The node's
