@@ -572,3 +572,22 @@ def test_payload_lengths_and_name_orders_varying_per_message_replay_the_same(
     assert varied_arrays.keys() == fixed_arrays.keys()
     for key, value in fixed_arrays.items():
         assert np.array_equal(varied_arrays[key], value), key
+
+
+@pytest.mark.parametrize('where', ['chunk', 'top-level'])
+def test_a_channel_id_declared_as_two_channels_is_damage_not_the_first_topic(tmp_path,
+                                                                             typestore, where):
+    # Chunk 2 declares id 1 again, as the right handle's motor topic: its messages were the
+    # left handle's samples, silently. They are damage now; the earlier ones are kept.
+    right = '/right/motor/joint_states'
+    first = [schema_rec(), channel_rec(1, MOTOR)] + js_messages(typestore, 1, 3)
+    second = [channel_rec(1, right)] + js_messages(typestore, 1, 4, t0_ns=T0_NS + 10**9)
+    data = [chunk_rec(first), chunk_rec(second)] if where == 'chunk' else first + second
+    path = tmp_path / 'two-channels.mcap'
+    path.write_bytes(mcap_bytes(data))
+    counts, decoded, damage = read_with_replay(path)
+    ref_counts, ref_decoded = read_with_mcap(path, seeking=False)
+    assert ref_counts == {MOTOR: 3, right: 4}
+    assert counts == {MOTOR: 3} and decoded[MOTOR] == ref_decoded[MOTOR]
+    assert sum(d['messages_lost'] or 0 for d in damage) == 4
+    assert any('declared again' in d['reason'] for d in damage)

@@ -209,6 +209,7 @@ class McapScan:
         self.bytes_read = 0
         self.chunk_starts: Optional[List[tuple]] = None   # from the summary, when intact
         self._wanted_ids = {}
+        self._redeclared = set()        # channel ids declared again as another channel
         self._summary_channels: Dict[int, Channel] = {}
         self._summary_schemas: Dict[int, Schema] = {}
 
@@ -382,11 +383,19 @@ class McapScan:
     # --- records --------------------------------------------------------------------------
 
     def _declare_channel(self, c):
-        if c.id not in self.channels:
+        old = self.channels.get(c.id)
+        if old is None:
             self.channels[c.id] = c
             self.counts.setdefault(c.id, 0)
             if self.wanted(c):
                 self._wanted_ids[c.id] = c
+        elif (old.topic, old.schema_id, old.message_encoding) != \
+                (c.topic, c.schema_id, c.message_encoding):
+            # An id names one channel in a file. Which of the two a later message is on
+            # cannot be told: those messages are damage, not samples of the first topic.
+            self._redeclared.add(c.id)
+            raise struct.error(f'channel id {c.id} declared again as {c.topic[:80]!r} (it was '
+                               f'{old.topic[:80]!r})')
 
     def _known_channel(self, cid):
         """Whether a channel id was declared (in the data so far, or in the summary)."""
@@ -403,6 +412,8 @@ class McapScan:
     def _handle(self, op, body):
         if op == OP_MESSAGE:
             cid, _, log_time, _ = _MSG_HEAD.unpack_from(body, 0)
+            if cid in self._redeclared:
+                raise struct.error(f'message on channel id {cid}, declared as two channels')
             if not self._known_channel(cid):
                 raise struct.error(f'message on undeclared channel {cid}')
             if log_time > MAX_LOG_TIME_NS:
@@ -414,7 +425,10 @@ class McapScan:
                 self.on_message(ch, log_time, bytes(body[22:]))
         elif op == OP_SCHEMA:
             s = _parse_schema(body)
-            self.schemas.setdefault(s.id, s)
+            old = self.schemas.setdefault(s.id, s)
+            if (old.name, old.encoding, old.data) != (s.name, s.encoding, s.data):
+                raise struct.error(f'schema id {s.id} declared again as {s.name[:80]!r} (the '
+                                   f'first declaration is kept)')
         elif op == OP_CHANNEL:
             self._declare_channel(_parse_channel(body))
         elif op == OP_HEADER:
@@ -470,7 +484,7 @@ class McapScan:
         ops, starts, ends, cids, log_times, status, bad_op, _, n_short = walk_records(
             chunk, OP_MESSAGE)
         found = []          # (channel ids, log times, payload starts, payload ends) arrays
-        skipped = {'undeclared': {}, 'late': 0, 'malformed': n_short,
+        skipped = {'undeclared': {}, 'redeclared': {}, 'late': 0, 'malformed': n_short,
                    'first': 'shorter than its fields' if n_short else None}
         others = np.flatnonzero(ops != OP_MESSAGE).tolist()
         first = 0
@@ -505,6 +519,10 @@ class McapScan:
             ids = ', '.join(f'{c} ({n})' for c, n in sorted(skipped['undeclared'].items()))
             reasons.append(f'messages on undeclared channel ids (count): {ids}')
             lost += sum(skipped['undeclared'].values())
+        if skipped['redeclared']:
+            ids = ', '.join(f'{c} ({n})' for c, n in sorted(skipped['redeclared'].items()))
+            reasons.append(f'messages on channel ids declared as two channels (count): {ids}')
+            lost += sum(skipped['redeclared'].values())
         if skipped['late']:
             reasons.append(f"{skipped['late']} message(s) with a log time past 2**63 - 1 ns "
                            f"(rosbag2 times are int64)")
@@ -525,6 +543,9 @@ class McapScan:
         ids, n_per_id = np.unique(cids, return_counts=True)
         keep = []
         for cid, n in zip(ids.tolist(), n_per_id.tolist()):
+            if cid in self._redeclared:
+                skipped['redeclared'][cid] = skipped['redeclared'].get(cid, 0) + n
+                continue
             # A channel declared only in the summary is declared (and maybe wanted) by
             # _known_channel when its first message comes: ask whether it is wanted after.
             if cid in counts or self._known_channel(cid):
