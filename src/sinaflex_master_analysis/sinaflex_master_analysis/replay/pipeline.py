@@ -207,43 +207,48 @@ class _Collector:
         td = self.data[topic]
         bulk = self.schema_kind.get(topic) == 'bulk'
         blocks = self.row_blocks[topic]
-        payloads, times, seqs = self.buffers[topic]
-        if bulk:
-            # Rows of one (k, L) block that do not match its first row's layout join the
-            # one-by-one path.
-            for seq, lt, rows in blocks:
-                match, stamps, names, pos = decode_joint_state_rows(rows)
-                td.add(seq[match], lt[match], stamps[match], names or (), pos[match])
-                td.decoded_by['numpy bulk'] += int(match.sum())
-                for i in np.flatnonzero(~match).tolist():
-                    payloads.append(rows[i].tobytes())
-                    times.append(int(lt[i]))
-                    seqs.append(int(seq[i]))
-        else:
-            for seq, lt, rows in blocks:
-                payloads.extend(r.tobytes() for r in rows)
-                times.extend(lt.tolist())
-                seqs.extend(seq.tolist())
-        if payloads:
-            if bulk:
-                batch = decode_joint_states_bulk(payloads, times)
-                td.decoded_by['numpy bulk'] += len(payloads)
-            else:
-                batch = _library_decode(td.schema, payloads, times)
-                td.decoded_by['library'] += len(payloads)
-            groups: Dict[tuple, list] = {}
-            for i, (reason, names, pos) in enumerate(zip(batch.malformed, batch.names,
-                                                         batch.positions)):
-                if reason:
-                    td.malformed['malformed_message'] += 1
-                else:
-                    groups.setdefault((names, len(pos)), []).append(i)
-            for (names, _), rows in groups.items():
-                td.add([seqs[i] for i in rows], batch.log_time_ns[rows],
-                       batch.stamp_ns[rows], names, [batch.positions[i] for i in rows])
+        buffered = self.buffers[topic]
         self.buffers[topic] = ([], [], [])
         self.row_blocks[topic] = []
         self.pending[topic] = 0
+        if buffered[0]:
+            self._one_by_one(td, bulk, *buffered)
+        for seq, lt, rows in blocks:
+            if bulk:
+                # Rows of one (k, L) block that do not match its first row's layout take the
+                # one-by-one path.
+                match, stamps, names, pos = decode_joint_state_rows(rows)
+                td.add(seq[match], lt[match], stamps[match], names or (), pos[match])
+                td.decoded_by['numpy bulk'] += int(match.sum())
+                rest = np.flatnonzero(~match)
+            else:
+                rest = np.arange(len(rows))
+            # FLUSH_EVERY at a time: a chunk of a million tiny malformed payloads must not
+            # become a million Python objects at once (it took 20x the chunk's size).
+            for a in range(0, rest.size, FLUSH_EVERY):
+                part = rest[a:a + FLUSH_EVERY]
+                self._one_by_one(td, bulk, [rows[i].tobytes() for i in part.tolist()],
+                                 lt[part].tolist(), seq[part].tolist())
+
+    @staticmethod
+    def _one_by_one(td, bulk, payloads, times, seqs):
+        """Decode payloads that the (k, L) blocks could not, into ``td``'s blocks."""
+        if bulk:
+            batch = decode_joint_states_bulk(payloads, times)
+            td.decoded_by['numpy bulk'] += len(payloads)
+        else:
+            batch = _library_decode(td.schema, payloads, times)
+            td.decoded_by['library'] += len(payloads)
+        groups: Dict[tuple, list] = {}
+        for i, (reason, names, pos) in enumerate(zip(batch.malformed, batch.names,
+                                                     batch.positions)):
+            if reason:
+                td.malformed['malformed_message'] += 1
+            else:
+                groups.setdefault((names, len(pos)), []).append(i)
+        for (names, _), rows in groups.items():
+            td.add([seqs[i] for i in rows], batch.log_time_ns[rows],
+                   batch.stamp_ns[rows], names, [batch.positions[i] for i in rows])
 
 
 def _library_decode(schema, payloads, times):
