@@ -591,3 +591,49 @@ def test_a_channel_id_declared_as_two_channels_is_damage_not_the_first_topic(tmp
     assert counts == {MOTOR: 3} and decoded[MOTOR] == ref_decoded[MOTOR]
     assert sum(d['messages_lost'] or 0 for d in damage) == 4
     assert any('declared again' in d['reason'] for d in damage)
+
+
+@pytest.mark.parametrize('summary', ['intact', 'lost'])
+@pytest.mark.parametrize('damage', ['longer', 'longer-and-flipped', 'shorter'])
+def test_a_damaged_chunk_length_loses_no_other_chunk(tmp_path, typestore, damage, summary):
+    # The length of chunk 2's record made to run ~two chunks further (or to stop inside
+    # it): the walk resumed at that length's end, and the chunk(s) in between were lost with
+    # a damage range that did not even contain them.
+    path = write_with_mcap(tmp_path / 'w.mcap', typestore, chunk_size=2000,
+                           compression='zstd')
+    chunks = _chunk_indexes(path)
+    k = 2
+    ci = chunks[k]
+    data = bytearray(path.read_bytes())
+    length = ci.chunk_length - 9
+    new = {'longer': length + chunks[k + 2].chunk_start_offset
+           - chunks[k + 1].chunk_start_offset + 100,
+           'shorter': length - 50}.get(damage, length + 3 * ci.chunk_length)
+    struct.pack_into('<Q', data, ci.chunk_start_offset + 1, new)
+    if damage == 'longer-and-flipped':
+        data[ci.chunk_start_offset + ci.chunk_length // 2] ^= 0x40
+    if summary == 'lost':
+        data[-8:] = bytes(8)
+    bad = tmp_path / 'bad.mcap'
+    bad.write_bytes(bytes(data))
+    counts, decoded, damaged = read_with_replay(bad)
+    ref_counts, ref_decoded = read_with_mcap(path)
+    # Log times rise through the file: chunk k's messages are those of its time range.
+    in_chunk = {t for rows in ref_decoded.values() for t, *_ in rows
+                if ci.message_start_time <= t <= ci.message_end_time}
+    in_chunk_all = sum(1 for t in _all_log_times(path)
+                       if ci.message_start_time <= t <= ci.message_end_time)
+    lost = 0 if damage == 'longer' else in_chunk_all
+    assert in_chunk_all > 0
+    assert sum(ref_counts.values()) - sum(counts.values()) == lost, damaged
+    assert damaged and all(ci.chunk_start_offset <= d['offset']
+                           < chunks[k + 1].chunk_start_offset for d in damaged)
+    for topic in (MOTOR, ENCODER):
+        assert decoded[topic] == [r for r in ref_decoded[topic]
+                                  if not lost or r[0] not in in_chunk]
+
+
+def _all_log_times(path):
+    from mcap.reader import make_reader
+    with open(path, 'rb') as f:
+        return [m.log_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]

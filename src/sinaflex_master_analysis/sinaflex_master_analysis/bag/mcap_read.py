@@ -249,7 +249,15 @@ class McapScan:
                     raise _Broken(o, f'record (opcode 0x{op:02x}) of {length:,} bytes runs '
                                      f'past the end of the file')
                 if op == OP_CHUNK:
-                    self._chunk(buf, b0, b1, o)
+                    end = self._chunk(buf, b0, b1, o)
+                    if end != b1:
+                        # Its contents were read whole (and CRC-checked): the length field is
+                        # the damage, and the next record starts after the contents, not at
+                        # b1 (a chunk or more further on, never read).
+                        self.damage.append(Damage(o, o, f'chunk record declares {length:,} '
+                                                        f'bytes but its contents end after '
+                                                        f'{end - b0:,}', 0))
+                        b1 = end
                 elif op == OP_FOOTER:
                     good = b1
                     ended = True
@@ -440,6 +448,20 @@ class McapScan:
             self.metadata[name], _ = _map(body, o)
 
     def _chunk(self, buf, b0, b1, rec_start):
+        """
+        Read one chunk record; return where its contents end (b1 when its length is right).
+
+        A chunk that cannot be used raises _Broken resuming at b1 or, when earlier, at the
+        next chunk the summary lists or the scan finds: its length may be the damage, and
+        b1 then lies in or beyond later chunks that are intact.
+        """
+        try:
+            return self._chunk_contents(buf, b0, b1, rec_start)
+        except _Broken as broken:
+            broken.end = min(b1, self._resync(buf, len(buf), rec_start))
+            raise
+
+    def _chunk_contents(self, buf, b0, b1, rec_start):
         try:
             _, _, usize, crc = _CHUNK_HEAD.unpack_from(buf, b0)
             compression, o = _string(buf, b0 + 28)
@@ -464,6 +486,7 @@ class McapScan:
         except (struct.error, UnicodeDecodeError, IndexError) as exc:
             raise _Broken(rec_start, f'malformed record in chunk: {exc}', b1,
                           recovered=sum(self.counts.values()) - before) from None
+        return o + 8 + n
 
     def _chunk_records(self, data, rec_start):
         """
