@@ -22,14 +22,16 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from sinaflex_master_analysis.bag.record_walk import (MESSAGE_HEAD_BYTES, WALK_PAST_END,
-                                                      WALK_SHORT_MESSAGE,
+from sinaflex_master_analysis.bag.record_walk import (MAX_DEFINITIONS, MESSAGE_HEAD_BYTES,
+                                                      WALK_PAST_END, WALK_SHORT_MESSAGE,
+                                                      WALK_TOO_MANY_DEFINITIONS,
                                                       WALK_TRUNCATED_HEADER, walk_records)
 
 MAGIC = b'\x89MCAP0\r\n'
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 1, 2, 3, 4, 5, 6
 OP_CHUNK_INDEX, OP_METADATA, OP_DATA_END = 0x08, 0x0C, 0x0F
 MAX_CHUNK_BYTES = 1 << 30
+MAX_LOG_TIME_NS = (1 << 63) - 1     # rosbag2's times are int64 nanoseconds
 MAX_COMPRESSION_RATIO = 1000
 COMPRESSIONS = ('', 'zstd', 'lz4')
 _U16, _U32, _U64 = struct.Struct('<H'), struct.Struct('<I'), struct.Struct('<Q')
@@ -78,9 +80,17 @@ class Channel:
 
 
 class _Broken(Exception):
-    def __init__(self, start, reason, end=None):
+    """
+    A damaged record: where it starts, why, and where reading may go on (None: resync).
+
+    ``lost``: the messages known lost, when the record says (else the chunk index tells);
+    ``recovered``: messages of a damaged chunk that were read before its damage.
+    """
+
+    def __init__(self, start, reason, end=None, lost=None, recovered=0):
         super().__init__(reason)
         self.start, self.reason, self.end = start, reason, end
+        self.lost, self.recovered = lost, recovered
 
 
 def _string(buf, o):
@@ -199,6 +209,7 @@ class McapScan:
         self.bytes_read = 0
         self.chunk_starts: Optional[List[tuple]] = None   # from the summary, when intact
         self._wanted_ids = {}
+        self._redeclared = set()        # channel ids declared again as another channel
         self._summary_channels: Dict[int, Channel] = {}
         self._summary_schemas: Dict[int, Schema] = {}
 
@@ -238,7 +249,15 @@ class McapScan:
                     raise _Broken(o, f'record (opcode 0x{op:02x}) of {length:,} bytes runs '
                                      f'past the end of the file')
                 if op == OP_CHUNK:
-                    self._chunk(buf, b0, b1, o)
+                    end = self._chunk(buf, b0, b1, o)
+                    if end != b1:
+                        # Its contents were read whole (and CRC-checked): the length field is
+                        # the damage, and the next record starts after the contents, not at
+                        # b1 (a chunk or more further on, never read).
+                        self.damage.append(Damage(o, o, f'chunk record declares {length:,} '
+                                                        f'bytes but its contents end after '
+                                                        f'{end - b0:,}', 0))
+                        b1 = end
                 elif op == OP_FOOTER:
                     good = b1
                     ended = True
@@ -248,13 +267,18 @@ class McapScan:
                         self._handle(op, buf[b0:b1])
                     except (struct.error, UnicodeDecodeError, IndexError) as exc:
                         raise _Broken(o, f'malformed record (opcode 0x{op:02x}): {exc}',
-                                      b1) from None
+                                      b1, 1 if op == OP_MESSAGE else None) from None
                 o = good = b1
             except _Broken as broken:
                 resume = broken.end if broken.end is not None else self._resync(buf, size,
                                                                                 broken.start)
-                self.damage.append(Damage(broken.start, resume, broken.reason,
-                                          self._lost_in(broken.start, resume)))
+                lost = broken.lost
+                if lost is None:
+                    # The chunk index counts the whole chunk; what was read before the
+                    # damage is not lost.
+                    lost = self._lost_in(broken.start, resume)
+                    lost = None if lost is None else max(0, lost - broken.recovered)
+                self.damage.append(Damage(broken.start, resume, broken.reason, lost))
                 o = good = resume
             if self.on_progress is not None and o - reported > (1 << 20):
                 self.on_progress(o - reported)
@@ -307,8 +331,9 @@ class McapScan:
         """Messages of the chunks inside [start, end), as the chunk index counts them."""
         if not self.chunk_starts:
             return None
-        counts = [n for c, n in self.chunk_starts if start <= c < end and n is not None]
-        return sum(counts) if counts else None
+        counts = [n for c, n in self.chunk_starts if start <= c < end]
+        # One chunk without a count makes the total unknown (a partial sum would under-count).
+        return sum(counts) if counts and None not in counts else None
 
     def _read_summary(self, buf, size):
         """Chunk offsets, schemas and channels from an intact summary section (else none)."""
@@ -348,6 +373,10 @@ class McapScan:
         """(chunk start, its message count from the message indexes, or None)."""
         chunk_start = _U64.unpack_from(body, 16)[0]
         n = _U32.unpack_from(body, 32)[0]
+        if n == 0:
+            # An empty map means no message index was written (the spec's "not available"),
+            # not "no messages".
+            return chunk_start, None
         count = 0
         try:
             for k in range(n // 10):
@@ -362,11 +391,19 @@ class McapScan:
     # --- records --------------------------------------------------------------------------
 
     def _declare_channel(self, c):
-        if c.id not in self.channels:
+        old = self.channels.get(c.id)
+        if old is None:
             self.channels[c.id] = c
             self.counts.setdefault(c.id, 0)
             if self.wanted(c):
                 self._wanted_ids[c.id] = c
+        elif (old.topic, old.schema_id, old.message_encoding) != \
+                (c.topic, c.schema_id, c.message_encoding):
+            # An id names one channel in a file. Which of the two a later message is on
+            # cannot be told: those messages are damage, not samples of the first topic.
+            self._redeclared.add(c.id)
+            raise struct.error(f'channel id {c.id} declared again as {c.topic[:80]!r} (it was '
+                               f'{old.topic[:80]!r})')
 
     def _known_channel(self, cid):
         """Whether a channel id was declared (in the data so far, or in the summary)."""
@@ -382,17 +419,24 @@ class McapScan:
 
     def _handle(self, op, body):
         if op == OP_MESSAGE:
-            cid = _U16.unpack_from(body, 0)[0]
+            cid, _, log_time, _ = _MSG_HEAD.unpack_from(body, 0)
+            if cid in self._redeclared:
+                raise struct.error(f'message on channel id {cid}, declared as two channels')
             if not self._known_channel(cid):
                 raise struct.error(f'message on undeclared channel {cid}')
+            if log_time > MAX_LOG_TIME_NS:
+                raise struct.error(f'log time {log_time} ns is past 2**63 - 1 (rosbag2 times '
+                                   f'are int64)')
             self.counts[cid] = self.counts.get(cid, 0) + 1
             ch = self._wanted_ids.get(cid)
             if ch is not None:
-                _, _, log_time, _ = _MSG_HEAD.unpack_from(body, 0)
                 self.on_message(ch, log_time, bytes(body[22:]))
         elif op == OP_SCHEMA:
             s = _parse_schema(body)
-            self.schemas.setdefault(s.id, s)
+            old = self.schemas.setdefault(s.id, s)
+            if (old.name, old.encoding, old.data) != (s.name, s.encoding, s.data):
+                raise struct.error(f'schema id {s.id} declared again as {s.name[:80]!r} (the '
+                                   f'first declaration is kept)')
         elif op == OP_CHANNEL:
             self._declare_channel(_parse_channel(body))
         elif op == OP_HEADER:
@@ -404,24 +448,45 @@ class McapScan:
             self.metadata[name], _ = _map(body, o)
 
     def _chunk(self, buf, b0, b1, rec_start):
+        """
+        Read one chunk record; return where its contents end (b1 when its length is right).
+
+        A chunk that cannot be used raises _Broken resuming at b1 or, when earlier, at the
+        next chunk the summary lists or the scan finds: its length may be the damage, and
+        b1 then lies in or beyond later chunks that are intact.
+        """
+        try:
+            return self._chunk_contents(buf, b0, b1, rec_start)
+        except _Broken as broken:
+            broken.end = min(b1, self._resync(buf, len(buf), rec_start))
+            raise
+
+    def _chunk_contents(self, buf, b0, b1, rec_start):
         try:
             _, _, usize, crc = _CHUNK_HEAD.unpack_from(buf, b0)
             compression, o = _string(buf, b0 + 28)
             n = _U64.unpack_from(buf, o)[0]
             if o + 8 + n > b1:
                 raise ValueError('its records run past the chunk')
-            data = decompress_bounded(compression, memoryview(buf)[o + 8:o + 8 + n], usize,
+            # A copy (slicing an mmap gives bytes), never a view: a view still referenced
+            # when the walk ends (a traceback's frame, with the collector paused) makes
+            # closing the mmap fail with BufferError.
+            data = decompress_bounded(compression, buf[o + 8:o + 8 + n], usize,
                                       self.max_chunk_bytes)
         except (ValueError, struct.error, UnicodeDecodeError) as exc:
             raise _Broken(rec_start, f'chunk cannot be read: {exc}', b1) from None
         if crc and zlib.crc32(data) != crc:
             raise _Broken(rec_start, 'chunk CRC mismatch (corrupted data)', b1)
+        before = sum(self.counts.values())
         try:
             self._chunk_records(bytes(data), rec_start)
         except _Broken as broken:
-            raise _Broken(rec_start, broken.reason, b1) from None
+            raise _Broken(rec_start, broken.reason, b1,
+                          recovered=sum(self.counts.values()) - before) from None
         except (struct.error, UnicodeDecodeError, IndexError) as exc:
-            raise _Broken(rec_start, f'malformed record in chunk: {exc}', b1) from None
+            raise _Broken(rec_start, f'malformed record in chunk: {exc}', b1,
+                          recovered=sum(self.counts.values()) - before) from None
+        return o + 8 + n
 
     def _chunk_records(self, data, rec_start):
         """
@@ -430,22 +495,34 @@ class McapScan:
         The compiled walk (bag/record_walk.py) finds every record; the Schema and Channel
         records are then taken in file order, and the Message records between two of them
         in bulk, with the channels declared so far. The wanted messages are handed over when
-        the chunk ends, or at the damage (what precedes it is not lost). Messages on
-        undeclared channels are skipped and counted as one damage of the chunk.
+        the chunk ends, or at the damage (what precedes it is not lost). Counted as one
+        damage of the chunk, the chunk's other records kept: messages on undeclared
+        channels, messages whose log time is past int64 (a time rosbag2 cannot have; read
+        as int64 it would wrap to a wrong, negative one), and Schema, Channel or Metadata
+        records that cannot be parsed (the walk found their framing intact, so the records
+        after them are still where their lengths say). Records of other opcodes are skipped
+        by the walk, as readers skip unknown records.
         """
         chunk = np.frombuffer(data, dtype=np.uint8)
-        ops, starts, ends, cids, log_times, status, bad_op = walk_records(chunk, OP_MESSAGE)
+        ops, starts, ends, cids, log_times, status, bad_op, _, n_short = walk_records(
+            chunk, OP_MESSAGE)
         found = []          # (channel ids, log times, payload starts, payload ends) arrays
-        undeclared = {}
+        skipped = {'undeclared': {}, 'redeclared': {}, 'late': 0, 'malformed': n_short,
+                   'first': 'shorter than its fields' if n_short else None}
         others = np.flatnonzero(ops != OP_MESSAGE).tolist()
         first = 0
         try:
             for k in others + [len(ops)]:
                 if k > first:
                     self._messages(cids[first:k], log_times[first:k], starts[first:k],
-                                   ends[first:k], found, undeclared)
+                                   ends[first:k], found, skipped)
                 if k < len(ops) and ops[k] != OP_DATA_END:
-                    self._handle(int(ops[k]), data[starts[k]:ends[k]])
+                    try:
+                        self._handle(int(ops[k]), data[starts[k]:ends[k]])
+                    except (struct.error, UnicodeDecodeError, IndexError) as exc:
+                        skipped['malformed'] += 1
+                        skipped['first'] = skipped['first'] or \
+                            f'opcode 0x{int(ops[k]):02x}: {exc}'
                 first = k + 1
             if status == WALK_TRUNCATED_HEADER:
                 raise _Broken(rec_start, 'truncated record header in chunk')
@@ -454,30 +531,55 @@ class McapScan:
                                          f'of the chunk')
             if status == WALK_SHORT_MESSAGE:
                 raise _Broken(rec_start, 'message record shorter than its header')
+            if status == WALK_TOO_MANY_DEFINITIONS:
+                raise _Broken(rec_start, f'over {MAX_DEFINITIONS:,} Schema, Channel and '
+                                         f'Metadata records in one chunk')
         finally:
             if found:
                 self._deliver(data, chunk, found)
-        if undeclared:
-            ids = ', '.join(f'{c} ({n})' for c, n in sorted(undeclared.items()))
-            self.damage.append(Damage(rec_start, rec_start, f'messages on undeclared '
-                                                            f'channel ids (count): {ids}',
-                                      sum(undeclared.values())))
+        reasons, lost = [], 0
+        if skipped['undeclared']:
+            ids = ', '.join(f'{c} ({n})' for c, n in sorted(skipped['undeclared'].items()))
+            reasons.append(f'messages on undeclared channel ids (count): {ids}')
+            lost += sum(skipped['undeclared'].values())
+        if skipped['redeclared']:
+            ids = ', '.join(f'{c} ({n})' for c, n in sorted(skipped['redeclared'].items()))
+            reasons.append(f'messages on channel ids declared as two channels (count): {ids}')
+            lost += sum(skipped['redeclared'].values())
+        if skipped['late']:
+            reasons.append(f"{skipped['late']} message(s) with a log time past 2**63 - 1 ns "
+                           f"(rosbag2 times are int64)")
+            lost += skipped['late']
+        if skipped['malformed']:
+            reasons.append(f"{skipped['malformed']:,} malformed Schema, Channel or Metadata "
+                           f"record(s) skipped (first: {skipped['first']})")
+        if reasons:
+            self.damage.append(Damage(rec_start, rec_start, '; '.join(reasons), lost))
 
-    def _messages(self, cids, log_times, starts, ends, found, undeclared):
+    def _messages(self, cids, log_times, starts, ends, found, skipped):
         """Count a run of Message records per channel; keep the wanted ones' offsets."""
+        late = log_times > np.uint64(MAX_LOG_TIME_NS)
+        if late.any():
+            skipped['late'] += int(late.sum())
+            cids, log_times, starts, ends = (a[~late] for a in (cids, log_times, starts, ends))
         counts, wanted = self.counts, self._wanted_ids
         ids, n_per_id = np.unique(cids, return_counts=True)
-        keep = None
+        keep = []
         for cid, n in zip(ids.tolist(), n_per_id.tolist()):
-            if cid in wanted:
+            if cid in self._redeclared:
+                skipped['redeclared'][cid] = skipped['redeclared'].get(cid, 0) + n
+                continue
+            # A channel declared only in the summary is declared (and maybe wanted) by
+            # _known_channel when its first message comes: ask whether it is wanted after.
+            if cid in counts or self._known_channel(cid):
                 counts[cid] += n
-                keep = True
-            elif cid in counts or self._known_channel(cid):
-                counts[cid] += n
+                if cid in wanted:
+                    keep.append(cid)
             else:
+                undeclared = skipped['undeclared']
                 undeclared[cid] = undeclared.get(cid, 0) + n
         if keep:
-            mine = np.isin(cids, [c for c in ids.tolist() if c in wanted])
+            mine = np.isin(cids, keep) if len(keep) < len(ids) else slice(None)
             found.append((cids[mine], log_times[mine].astype(np.int64),
                           starts[mine] + MESSAGE_HEAD_BYTES, ends[mine]))
 

@@ -30,7 +30,7 @@ from sinaflex_master_analysis.replay.workers import run_per_handle  # noqa: F401
 from sinaflex_master_analysis.bag.joint_states import (JOINT_STATE, JointStateBatch,
                                                        decode_joint_state_rows,
                                                        decode_joint_states_bulk,
-                                                       is_exact_joint_state)
+                                                       is_exact_joint_state, wire_stamp_ns)
 from sinaflex_master_analysis.bag.layout import resolve_bag
 from sinaflex_master_analysis.bag.mcap_read import MAX_CHUNK_BYTES, BagError, McapScan
 from sinaflex_master_analysis.bag.record_walk import gather_rows
@@ -207,43 +207,48 @@ class _Collector:
         td = self.data[topic]
         bulk = self.schema_kind.get(topic) == 'bulk'
         blocks = self.row_blocks[topic]
-        payloads, times, seqs = self.buffers[topic]
-        if bulk:
-            # Rows of one (k, L) block that do not match its first row's layout join the
-            # one-by-one path.
-            for seq, lt, rows in blocks:
-                match, stamps, names, pos = decode_joint_state_rows(rows)
-                td.add(seq[match], lt[match], stamps[match], names or (), pos[match])
-                td.decoded_by['numpy bulk'] += int(match.sum())
-                for i in np.flatnonzero(~match).tolist():
-                    payloads.append(rows[i].tobytes())
-                    times.append(int(lt[i]))
-                    seqs.append(int(seq[i]))
-        else:
-            for seq, lt, rows in blocks:
-                payloads.extend(r.tobytes() for r in rows)
-                times.extend(lt.tolist())
-                seqs.extend(seq.tolist())
-        if payloads:
-            if bulk:
-                batch = decode_joint_states_bulk(payloads, times)
-                td.decoded_by['numpy bulk'] += len(payloads)
-            else:
-                batch = _library_decode(td.schema, payloads, times)
-                td.decoded_by['library'] += len(payloads)
-            groups: Dict[tuple, list] = {}
-            for i, (reason, names, pos) in enumerate(zip(batch.malformed, batch.names,
-                                                         batch.positions)):
-                if reason:
-                    td.malformed['malformed_message'] += 1
-                else:
-                    groups.setdefault((names, len(pos)), []).append(i)
-            for (names, _), rows in groups.items():
-                td.add([seqs[i] for i in rows], batch.log_time_ns[rows],
-                       batch.stamp_ns[rows], names, [batch.positions[i] for i in rows])
+        buffered = self.buffers[topic]
         self.buffers[topic] = ([], [], [])
         self.row_blocks[topic] = []
         self.pending[topic] = 0
+        if buffered[0]:
+            self._one_by_one(td, bulk, *buffered)
+        for seq, lt, rows in blocks:
+            if bulk:
+                # Rows of one (k, L) block that do not match its first row's layout take the
+                # one-by-one path.
+                match, stamps, names, pos = decode_joint_state_rows(rows)
+                td.add(seq[match], lt[match], stamps[match], names or (), pos[match])
+                td.decoded_by['numpy bulk'] += int(match.sum())
+                rest = np.flatnonzero(~match)
+            else:
+                rest = np.arange(len(rows))
+            # FLUSH_EVERY at a time: a chunk of a million tiny malformed payloads must not
+            # become a million Python objects at once (it took 20x the chunk's size).
+            for a in range(0, rest.size, FLUSH_EVERY):
+                part = rest[a:a + FLUSH_EVERY]
+                self._one_by_one(td, bulk, [rows[i].tobytes() for i in part.tolist()],
+                                 lt[part].tolist(), seq[part].tolist())
+
+    @staticmethod
+    def _one_by_one(td, bulk, payloads, times, seqs):
+        """Decode payloads that the (k, L) blocks could not, into ``td``'s blocks."""
+        if bulk:
+            batch = decode_joint_states_bulk(payloads, times)
+            td.decoded_by['numpy bulk'] += len(payloads)
+        else:
+            batch = _library_decode(td.schema, payloads, times)
+            td.decoded_by['library'] += len(payloads)
+        groups: Dict[tuple, list] = {}
+        for i, (reason, names, pos) in enumerate(zip(batch.malformed, batch.names,
+                                                     batch.positions)):
+            if reason:
+                td.malformed['malformed_message'] += 1
+            else:
+                groups.setdefault((names, len(pos)), []).append(i)
+        for (names, _), rows in groups.items():
+            td.add([seqs[i] for i in rows], batch.log_time_ns[rows],
+                   batch.stamp_ns[rows], names, [batch.positions[i] for i in rows])
 
 
 def _library_decode(schema, payloads, times):
@@ -258,7 +263,7 @@ def _library_decode(schema, payloads, times):
     for i, p in enumerate(payloads):
         try:
             m = decoder(p)
-            stamps[i] = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            stamps[i] = wire_stamp_ns(m.header.stamp.sec, m.header.stamp.nanosec)
             names[i] = tuple(m.name)
             positions[i] = np.asarray(m.position, dtype=float)
         except Exception as exc:  # noqa: BLE001 - any decoder failure = malformed message
