@@ -16,6 +16,7 @@ sustained without drops.
 """
 
 import argparse
+import gc
 import json
 import os
 import re
@@ -120,6 +121,10 @@ def run(rate, duration, executor, policy, quiet=False, depth=100, rt=0, nice=0,
                         domain, os.path.join(tmp, 'sim.log'))
     obs.spin(1.0)                                   # warm-up (first samples)
     probe = host_probe(duration)
+    # The observer stands in for a recorder (rosbag2 is C++): its own garbage collections over
+    # the growing lists of received messages stalled it for 50-90 ms (the runs' maximum
+    # latencies), which is not the node's latency. Paused for the measured window.
+    gc.disable()
     c0, t0 = cpu_seconds(node.pid), time.monotonic()
     rss0 = rss_mib(node.pid)
     c_sim0, c_obs0 = cpu_seconds(sim.pid), time.process_time()
@@ -136,6 +141,7 @@ def run(rate, duration, executor, policy, quiet=False, depth=100, rt=0, nice=0,
                     node_lat.append(float(kv['latency_stamp_to_publish_p99_ms']))
         n_diag = len(diags)
     t_end = time.monotonic()
+    gc.enable()
     rss1 = rss_mib(node.pid)
     cpu = (cpu_seconds(node.pid) - c0) / (t_end - t0) * 100
     cpu_sim = (cpu_seconds(sim.pid) - c_sim0) / (t_end - t0) * 100
