@@ -146,9 +146,13 @@ def run(rate, duration, executor, policy, quiet=False, depth=100, rt=0, nice=0,
     cpu = (cpu_seconds(node.pid) - c0) / (t_end - t0) * 100
     cpu_sim = (cpu_seconds(sim.pid) - c_sim0) / (t_end - t0) * 100
     cpu_obs = (time.process_time() - c_obs0) / (t_end - t0) * 100
+    # Keep taking the outputs until the simulator has stopped: an observer that stops reading
+    # while the node still publishes overflows its own queues (keep last 1000), and every
+    # run then 'lost' the outputs of the last seconds at the observer, not at the node.
+    while sim.poll() is None and time.monotonic() < t_end + 30:
+        obs.spin(0.05)
+    obs.spin(1.5)                                   # the last outputs and diagnostics
     slowdown = probe_times(probe) / reference
-    sim.wait(timeout=30)
-    obs.spin(1.5)                                   # the last diagnostics
     lat = []
     rows = []
     wall_minus_mono = time.time_ns() - time.monotonic() * 1e9
