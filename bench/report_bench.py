@@ -20,7 +20,6 @@ GPU draws the 3-D figures faster than this measures.
 import argparse
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -71,23 +70,9 @@ SHOW_LINKING = """(function () {
 })()"""
 
 
-SPACE = """\
-parameters:
-  links.upper_arm_length_m: [0.12, 0.26]
-  links.forearm_length_m: [0.10, 0.22]
-constraints:
-  min_envelope_mm: [400, 350, 400]
-objectives: [translational_gci, envelope_volume_m3]
-"""
-
-
 def _cli(*argv):
-    """Run sinaflex-workspace in its own process, as a user does (one verb per process)."""
-    # One process per verb: a replay forks per handle, which GNU OpenMP aborts in a process
-    # whose sweep already ran numba's parallel loops.
-    r = subprocess.run([sys.executable, '-c', 'import sys; from sinaflex_master_analysis.cli '
-                        'import main; sys.exit(main())', *argv], capture_output=True,
-                       text=True)
+    """Run one sinaflex-workspace verb in its own process, as a user does; exit if it fails."""
+    r = hb.run_workspace_cli(*argv, timeout=None)
     if r.returncode != 0:
         sys.exit(f'report_bench: sinaflex-workspace {" ".join(argv)} failed:\n'
                  f'{r.stderr[-2000:]}')
@@ -106,7 +91,7 @@ def build_reports(base):
         _cli('synthetic-bag', bag, '--seconds', str(seconds))
     _cli('replay', bags[0], '--out', os.path.join(base, 'replay'))
     with open(os.path.join(base, 'space.yaml'), 'w', encoding='utf-8') as f:
-        f.write(SPACE)
+        f.write(hb.SMALL_DESIGN_SPACE)
     _cli('optimize', '--space', os.path.join(base, 'space.yaml'), '--budget', '24',
          '--batch-size', '8', '--workers', '1', '--grid', '3', '5', '5', '4', '4',
          '--out', os.path.join(base, 'optimize'))

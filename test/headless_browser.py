@@ -14,6 +14,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -285,3 +286,22 @@ def distinct_colours(png_bytes):
     from PIL import Image
     img = np.asarray(Image.open(io.BytesIO(png_bytes)).convert('RGB')).reshape(-1, 3)
     return int(len(np.unique(img.astype(np.int64) @ np.array([65536, 256, 1]))))
+
+
+# The reports the browser opens are made as a user makes them: one sinaflex-workspace verb
+# per process (bench/report_bench.py and test_reports_browser.py share these).
+SMALL_DESIGN_SPACE = """\
+parameters:
+  links.upper_arm_length_m: [0.12, 0.26]
+  links.forearm_length_m: [0.10, 0.22]
+constraints:
+  min_envelope_mm: [400, 350, 400]
+objectives: [translational_gci, envelope_volume_m3]
+"""
+
+
+def run_workspace_cli(*argv, timeout=600):
+    """Run ``sinaflex-workspace ARGV`` in its own process; return the CompletedProcess."""
+    return subprocess.run([sys.executable, '-c', 'import sys; from sinaflex_master_analysis.cli '
+                           'import main; sys.exit(main())', *argv], capture_output=True,
+                          text=True, timeout=timeout)

@@ -12,7 +12,6 @@ skip into a failure; ``SINAFLEX_SCREENSHOT_DIR=DIR`` keeps a screenshot of each 
 import io
 import json
 import os
-import subprocess
 import sys
 import time
 
@@ -49,21 +48,9 @@ def browser():
     b.close()
 
 
-SPACE = """\
-parameters:
-  links.upper_arm_length_m: [0.12, 0.26]
-  links.forearm_length_m: [0.10, 0.22]
-constraints:
-  min_envelope_mm: [400, 350, 400]
-objectives: [translational_gci, envelope_volume_m3]
-"""
-
-
 def _cli(*argv):
-    """Run sinaflex-workspace in its own process, as a user does; assert it succeeded."""
-    r = subprocess.run([sys.executable, '-c', 'import sys; from sinaflex_master_analysis.cli '
-                        'import main; sys.exit(main())', *argv], capture_output=True,
-                       text=True, timeout=600)
+    """Run one sinaflex-workspace verb in its own process, as a user does; assert it succeeded."""
+    r = hb.run_workspace_cli(*argv)
     assert r.returncode == 0, r.stderr[-2000:]
 
 
@@ -80,7 +67,7 @@ def reports(tmp_path_factory, cluster):
     _cli('synthetic-bag', short, '--seconds', '2', '--rate-hz', '200')
     _cli('replay', bag, short, '--no-figures', '--scheduler', cluster.address,
          '--out', str(base / 'fleet'))
-    (base / 'space.yaml').write_text(SPACE)
+    (base / 'space.yaml').write_text(hb.SMALL_DESIGN_SPACE)
     _cli('optimize', '--space', str(base / 'space.yaml'), '--budget', '8', '--batch-size', '4',
          '--workers', '1', '--grid', '3', '5', '5', '4', '4', '--out', str(base / 'optimize'))
     return {'workspace': base / 'workspace' / 'report.html',
