@@ -14,10 +14,10 @@ from typing import List
 
 import numpy as np
 
+from sinaflex_master_kinematics.core.monitor import NS_PER_S, stamp_ns
 from sinaflex_master_kinematics.wire.joint_state_cdr import decode_joint_state
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
-NS_PER_S = 1_000_000_000
 NOT_A_TIME_NS = -1      # a stamp whose nanosec is 1e9 or more: negative, so never a time
 JOINT_STATE_FIELDS = [('std_msgs/Header', 'header'), ('string[]', 'name'),
                       ('float64[]', 'position'), ('float64[]', 'velocity'),
@@ -34,8 +34,8 @@ def wire_stamp_ns(sec, nanosec):
     they do any negative stamp). Ints or int64 arrays alike.
     """
     if isinstance(nanosec, np.ndarray):
-        return np.where(nanosec < NS_PER_S, sec * NS_PER_S + nanosec, NOT_A_TIME_NS)
-    return sec * NS_PER_S + nanosec if nanosec < NS_PER_S else NOT_A_TIME_NS
+        return np.where(nanosec < NS_PER_S, stamp_ns(sec, nanosec), NOT_A_TIME_NS)
+    return stamp_ns(sec, nanosec) if nanosec < NS_PER_S else NOT_A_TIME_NS
 
 
 def top_level_fields(schema_text: str):
