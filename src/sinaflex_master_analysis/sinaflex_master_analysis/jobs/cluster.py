@@ -116,14 +116,11 @@ def one_thread_for_numba():
     Run numba's parallel loops on one thread in this worker process.
 
     A worker is one process with one thread: the cluster parallelises across tasks, and
-    numba's own threads (one per core in every worker) would oversubscribe the cores. The
-    workqueue layer, chosen before the first parallel loop, stays usable across fork(): a
-    replay forks per handle, and GNU OpenMP kills a child forked after it ran (a study
-    task then a fleet task on one worker).
+    numba's own threads (one per core in every worker) would oversubscribe the cores. (The
+    threading layer is the core's choice, core/compiled.py: workqueue, which survives a fork.)
     """
     try:
         import numba
-        numba.config.THREADING_LAYER = 'workqueue'
         if numba.get_num_threads() != 1:
             numba.set_num_threads(1)
     except (ImportError, ValueError, RuntimeError):
