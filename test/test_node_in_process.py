@@ -148,3 +148,51 @@ def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
     _feed(n, 'left', 'encoder', stamp, ENCODER_JOINTS, [0.0, 0.2, 0.0, 0.1])
     assert ch.rejected['non_finite_output'] == 1 and ch.health.published == 0 and published == []
     assert any('non-finite' in m for _, m, _ in logger.calls)
+
+
+def test_package_dds_profile_is_used_unless_one_is_chosen():
+    from sinaflex_master_kinematics.ros.spinning import (FASTDDS_PROFILES_ENV,
+                                                         use_package_dds_profile)
+    env = {'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp'}
+    path = use_package_dds_profile(env)
+    assert path.endswith('fastdds_profiles.xml') and env[FASTDDS_PROFILES_ENV] == path
+    assert use_package_dds_profile({}) is not None          # Jazzy's default RMW
+    mine = {FASTDDS_PROFILES_ENV: '/etc/my_profiles.xml'}
+    assert use_package_dds_profile(mine) is None and mine[FASTDDS_PROFILES_ENV] == \
+        '/etc/my_profiles.xml'
+    cyclone = {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}
+    assert use_package_dds_profile(cyclone) is None and FASTDDS_PROFILES_ENV not in cyclone
+
+
+def _writer_with_profile(profile, tmp_path):
+    """Output of a process that creates a reliable writer with Fast DDS reading profile."""
+    import os
+    import subprocess
+    import sys
+    code = ('import rclpy; from std_msgs.msg import String; rclpy.init(); '
+            'n = rclpy.create_node("profile_check"); n.create_publisher(String, "t", 10); '
+            'n.destroy_node(); rclpy.shutdown(); print("created")')
+    env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
+               ROS_DOMAIN_ID=str(random_domain_id()), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               RMW_IMPLEMENTATION='rmw_fastrtps_cpp')
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                         timeout=60, cwd=tmp_path)
+    return out.stdout + out.stderr
+
+
+def test_fast_dds_parses_the_package_profile(tmp_path):
+    import xml.etree.ElementTree as ET
+    from sinaflex_master_kinematics.core.geometry import config_path
+    path = config_path('fastdds_profiles.xml')
+    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    writer = ET.parse(path).getroot().find('p:publisher', ns)
+    assert writer.get('is_default_profile') == 'true'
+    nack = writer.find('p:times/p:nackSupressionDuration', ns)
+    assert (int(nack.find('p:sec', ns).text), int(nack.find('p:nanosec', ns).text)) == \
+        (0, 10_000_000)
+    out = _writer_with_profile(path, tmp_path)
+    assert 'created' in out and 'XMLPARSER' not in out, out
+    # The check can fail: the same profile with a misspelt element is refused by Fast DDS.
+    bad = tmp_path / 'bad.xml'
+    bad.write_text(open(path).read().replace('<sec>0</sec>', '<secs>0</secs>'))
+    assert 'XMLPARSER' in _writer_with_profile(bad, tmp_path)

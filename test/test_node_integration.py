@@ -29,6 +29,11 @@ def system(tmp_path_factory):
     try:
         assert harness.wait_for_node('left'), 'node did not answer: ' + log.read_text()
         assert harness.wait_for_node('right')
+        # The package's Fast DDS profile is in use (config/fastdds_profiles.xml), and Fast DDS
+        # parsed it (a bad element is an 'XMLPARSER Error' line, and the default is used).
+        start = log.read_text()
+        assert 'Fast DDS profile ' in start and 'fastdds_profiles.xml' in start, start
+        assert 'XMLPARSER' not in start, start
         yield harness, proc, log
     finally:
         harness.close()

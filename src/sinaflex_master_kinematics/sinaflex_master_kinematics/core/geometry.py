@@ -126,18 +126,23 @@ class ConsoleGeometry:
         return hashlib.sha256(text.encode()).hexdigest()
 
 
-def default_geometry_path() -> str:
-    """Path of the installed default geometry (share folder), else the source tree's copy."""
+def config_path(filename: str) -> str:
+    """Path of a file of the package's config folder: installed (share), else the source's."""
     try:
         from ament_index_python.packages import get_package_share_directory
         path = os.path.join(get_package_share_directory('sinaflex_master_kinematics'),
-                            'config', 'geometry.yaml')
+                            'config', filename)
         if os.path.isfile(path):
             return path
     except Exception:  # noqa: BLE001 - not installed / no ament index: use the source copy
         pass
-    return os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                        'config', 'geometry.yaml')
+    package_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    return os.path.join(package_root, 'config', filename)
+
+
+def default_geometry_path() -> str:
+    """Path of the installed default geometry (share folder), else the source tree's copy."""
+    return config_path('geometry.yaml')
 
 
 def load_geometry(path: Optional[str] = None) -> ConsoleGeometry:

@@ -9,6 +9,7 @@ usage: kinematics_node [--ros-args -p name:=value ...]
 """
 
 import math
+import os
 import sys
 import time
 
@@ -32,7 +33,7 @@ from sinaflex_master_kinematics.ros import node_parameters
 from sinaflex_master_kinematics.ros.handle_channel import (OUTPUTS, HandleChannel,
                                                            compute_response, handle_markers,
                                                            urdf_joint_state)
-from sinaflex_master_kinematics.ros.spinning import make_executor, run_node
+from sinaflex_master_kinematics.ros import spinning
 from sinaflex_master_kinematics.ros.throttle import Throttle
 from sinaflex_master_kinematics.wire.joint_state_cdr import JointStateReader, TooManyNames
 
@@ -113,7 +114,8 @@ class KinematicsNode(Node):
             f"kinematics for {', '.join(self.channels)} (geometry {self.geometry.source}, "
             f"sha256 {self.geometry.sha256()[:12]}), inputs {p['input_topics']} "
             f"({p['input_qos']}), pairing {p['pairing_policy']}, max skew "
-            f"{p['max_skew_s'] * 1e3:.1f} ms")
+            f"{p['max_skew_s'] * 1e3:.1f} ms, Fast DDS profile "
+            f"{os.environ.get(spinning.FASTDDS_PROFILES_ENV) or 'none'}")
 
     def _on_set_parameters(self, params):
         result, self.p = node_parameters.on_set(self.p, params)
@@ -241,9 +243,8 @@ def main(args=None):
     if '-h' in argv[1:] or '--help' in argv[1:]:
         print(__doc__)
         return 0
-    return run_node(argv, KinematicsNode,
-                    lambda n: make_executor(n.p['executor'], n.p['realtime_priority'],
-                                            n.get_logger()))
+    return spinning.run_node(argv, KinematicsNode, lambda n: spinning.make_executor(
+        n.p['executor'], n.p['realtime_priority'], n.get_logger()))
 
 
 if __name__ == '__main__':

@@ -12,6 +12,31 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 
+from sinaflex_master_kinematics.core.geometry import config_path
+
+# Fast DDS (2.14, Jazzy) reads its XML profiles from this file when the first participant is
+# created.
+FASTDDS_PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+
+
+def use_package_dds_profile(environ=os.environ):
+    """
+    Point Fast DDS at the package's profile unless a profile is chosen; return its path or None.
+
+    Only under rmw_fastrtps (Jazzy's default RMW) and only when FASTRTPS_DEFAULT_PROFILES_FILE
+    is not set: a user's own profile is left alone. config/fastdds_profiles.xml says what the
+    profile changes and why (a reliable reader of 1 kHz topics cost the node a thread wake-up
+    per sample).
+    """
+    rmw = environ.get('RMW_IMPLEMENTATION') or 'rmw_fastrtps_cpp'
+    if not rmw.startswith('rmw_fastrtps') or FASTDDS_PROFILES_ENV in environ:
+        return None
+    path = config_path('fastdds_profiles.xml')
+    if not os.path.isfile(path):
+        return None
+    environ[FASTDDS_PROFILES_ENV] = path
+    return path
+
 
 def spin_until_shutdown(executor, period_s: float = 1.0):
     """
@@ -63,11 +88,14 @@ def run_node(argv, make_node, make_executor, on_exit=None) -> int:
     """
     ``rclpy.init``, spin one node until shutdown, clean up (the Jazzy idiom); the exit code.
 
+    The package's Fast DDS profile is used unless one is chosen (``use_package_dds_profile``).
+
     Ctrl-C and an external shutdown end it quietly (0). A SystemExit from the node ends it
     with its integer code, or, carrying a message, prints the message and returns 1.
     ``make_executor(node)`` gives the executor. ``on_exit(node)`` runs before the node is
     destroyed (a closing summary, for instance).
     """
+    use_package_dds_profile()
     try:
         rclpy.init(args=argv)
     except Exception as exc:  # noqa: BLE001 - rcl's own argument errors (RCLError)
