@@ -13,7 +13,8 @@ from sinaflex_master_kinematics.core.evaluation import evaluate
 
 from kin_helpers import random_q
 
-ARRAYS = ('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'jacobian_rcm_base', 'jacobian_ee_base')
+ARRAYS = ('R_base_ee', 'p_base_rcm_m', 'p_base_ee_m', 'pose_base_ee', 'jacobian_rcm_base',
+          'jacobian_ee_base')
 
 
 @pytest.mark.parametrize('point, length', [('rcm', 1.0), ('ee', 1.0), ('rcm', 0.001)])
@@ -29,6 +30,19 @@ def test_one_configuration_equals_its_row_of_the_batch(model, rng, point, length
         assert isinstance(one.indices.manipulability, float)
         assert one.within_limits == batch.within_limits[i]
         assert one.interference_free == batch.interference_free[i]
+
+
+def test_pose_is_the_position_and_the_quaternion_of_the_rotation(model, rng):
+    from sinaflex_master_kinematics.core.kinematics import rotation_from_quaternion
+    q = random_q(rng, 100)
+    for state in [evaluate(model, q)] + [evaluate(model, row) for row in q[:20]]:
+        pose = state.pose_base_ee
+        np.testing.assert_array_equal(pose[..., :3], state.p_base_ee_m)
+        quat = pose[..., 3:]
+        np.testing.assert_allclose(np.linalg.norm(quat, axis=-1), 1.0, atol=1e-15)
+        assert (quat[..., 3] >= 0).all()
+        # The other direction, written separately: the quaternion gives the rotation back.
+        np.testing.assert_allclose(rotation_from_quaternion(quat), state.R_base_ee, atol=1e-14)
 
 
 def test_options_shape_the_result(model, rng):

@@ -42,12 +42,26 @@ def test_pose_and_twist(frame, rng):
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = p.tolist()
         o = msg.pose.orientation
         o.x, o.y, o.z, o.w = quat.tolist()
-        same_bytes(pose_enc.encode(ns, p.tolist(), quat.tolist()), msg, PoseStamped)
+        pose = np.concatenate([p, quat])
+        same_bytes(pose_enc.encode(ns, pose), msg, PoseStamped)
+        assert pose_enc.encode(ns, pose.tolist()) == pose_enc.encode(ns, pose)
+        # A view of a bigger buffer (the core's pose_base_ee), not contiguous, or not float64.
+        buffer = np.concatenate([[9.0], pose, [9.0]])
+        assert pose_enc.encode(ns, buffer[1:8]) == pose_enc.encode(ns, pose)
+        assert pose_enc.encode(ns, np.repeat(pose, 2)[::2]) == pose_enc.encode(ns, pose)
+        assert pose_enc.encode(ns, pose.astype('>f8')) == pose_enc.encode(ns, pose)
         tw = TwistStamped()
         tw.header.stamp, tw.header.frame_id = stamp(ns), frame
         (tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z, tw.twist.angular.x,
          tw.twist.angular.y, tw.twist.angular.z) = twist.tolist()
         same_bytes(twist_enc.encode(ns, twist.tolist()), tw, TwistStamped)
+
+
+def test_wrong_sizes_are_refused():
+    with pytest.raises(ValueError, match='7 values'):
+        encoders.PoseStampedEncoder('b').encode(1, np.zeros(6))
+    with pytest.raises(ValueError, match='36 entries'):
+        encoders.JacobianEncoder().encode(np.zeros((6, 5)))
 
 
 def test_jacobian_array(rng):
@@ -56,8 +70,11 @@ def test_jacobian_array(rng):
     msg.layout.dim = [MultiArrayDimension(label=encoders.JACOBIAN_ROWS, size=6, stride=36),
                       MultiArrayDimension(label=encoders.JACOBIAN_COLS, size=6, stride=6)]
     msg.data = j.ravel().tolist()
-    raw = encoders.JacobianEncoder().encode(j.ravel().tolist())
+    raw = encoders.JacobianEncoder().encode(j)
     same_bytes(raw, msg, Float64MultiArray)
+    assert encoders.JacobianEncoder().encode(j.ravel().tolist()) == raw
+    # Row-major whatever the memory order (a transposed view is laid out column-major).
+    assert encoders.JacobianEncoder().encode(np.ascontiguousarray(j.T).T) == raw
     assert np.array_equal(np.array(deserialize_message(raw, Float64MultiArray).data)
                           .reshape(6, 6), j)
 

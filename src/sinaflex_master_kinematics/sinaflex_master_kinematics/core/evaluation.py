@@ -21,7 +21,9 @@ from sinaflex_master_kinematics.core.dexterity import (DexterityIndices,
 from sinaflex_master_kinematics.core.jacobian import chain_into
 from sinaflex_master_kinematics.core.kinematics import (HandleModel, as_joint_array,
                                                         joints_interference_free,
-                                                        joints_within_limits)
+                                                        joints_within_limits,
+                                                        quaternion_from_rotation,
+                                                        quaternion_of_rotation)
 
 JACOBIAN_POINTS = ('rcm', 'ee')
 
@@ -34,11 +36,12 @@ class HandleState:
     Everything computed for one handle at one configuration or a batch (leading axis N).
 
     ``q`` (..., 6) [rad]; ``R_base_ee`` (..., 3, 3); ``p_base_rcm_m``, ``p_base_ee_m``
-    (..., 3) [m]; ``jacobian_rcm_base`` (..., 6, 6), paper eq (8), None if not kept;
+    (..., 3) [m]; ``pose_base_ee`` (..., 7), the EE position then the quaternion of
+    ``R_base_ee``; ``jacobian_rcm_base`` (..., 6, 6), paper eq (8), None if not kept;
     ``jacobian_ee_base`` (..., 6, 6), None if not kept; ``indices`` of the Jacobian at
     ``index_point`` ('rcm', the paper's, or 'ee'); ``within_limits``, ``interference_free``
     (...,) bool. The arrays of one configuration are views of the one buffer the compiled
-    call wrote, made when first read (the node's 1 kHz path reads few of them).
+    call wrote, each made when read (the node's 1 kHz path reads few of them).
     """
 
     __slots__ = ('handle', 'q', 'indices', 'index_point', 'within_limits',
@@ -62,37 +65,50 @@ class HandleState:
         state._arrays, state._buffer = None, (buffer, has_ee)
         return state
 
-    def _views(self):
-        buffer, has_ee = self._buffer
-        self._arrays = (buffer[_R:_P_RCM].reshape(3, 3), buffer[_P_RCM:_P_EE],
-                        buffer[_P_EE:_J_RCM], buffer[_J_RCM:_J_EE].reshape(6, 6),
-                        buffer[_J_EE:_J_IDX].reshape(6, 6) if has_ee else None)
-        return self._arrays
+    def _view(self, start, stop, shape):
+        # One configuration: a view of the buffer (each property makes only its own).
+        return self._buffer[0][start:stop].reshape(shape)
 
     @property
     def R_base_ee(self) -> np.ndarray:
         """Rotation of the EE frame in base axes, (..., 3, 3)."""
-        return (self._arrays or self._views())[0]
+        return self._arrays[0] if self._buffer is None else self._view(_R, _P_RCM, (3, 3))
 
     @property
     def p_base_rcm_m(self) -> np.ndarray:
         """RCM position in the base frame [m], (..., 3)."""
-        return (self._arrays or self._views())[1]
+        return self._arrays[1] if self._buffer is None else self._view(_P_RCM, _P_EE, (3,))
 
     @property
     def p_base_ee_m(self) -> np.ndarray:
         """EE position in the base frame [m], (..., 3)."""
-        return (self._arrays or self._views())[2]
+        return self._arrays[2] if self._buffer is None else self._view(_P_EE, _QUAT, (3,))
+
+    @property
+    def pose_base_ee(self) -> np.ndarray:
+        """
+        Return the EE pose as (..., 7): position [m] in the base frame, then quaternion xyzw.
+
+        The quaternion is of ``R_base_ee`` (w >= 0). For one configuration it is a view of
+        the compiled call's buffer (PoseStamped's field order, so the node serializes it
+        with one copy); for a batch it is computed on first use.
+        """
+        if self._buffer is not None:
+            return self._view(_P_EE, _J_RCM, (7,))
+        return np.concatenate([self.p_base_ee_m, quaternion_from_rotation(self.R_base_ee)],
+                              axis=-1)
 
     @property
     def jacobian_rcm_base(self) -> Optional[np.ndarray]:
         """Return the paper's RCM Jacobian, eq (8), base axes (..., 6, 6); None if not kept."""
-        return (self._arrays or self._views())[3]
+        return self._arrays[3] if self._buffer is None else self._view(_J_RCM, _J_EE, (6, 6))
 
     @property
     def jacobian_ee_base(self) -> Optional[np.ndarray]:
         """Return the EE-point Jacobian in base axes (..., 6, 6); None if not computed/kept."""
-        return (self._arrays or self._views())[4]
+        if self._buffer is None:
+            return self._arrays[4]
+        return self._view(_J_EE, _J_IDX, (6, 6)) if self._buffer[1] else None
 
     def __repr__(self):
         return (f'HandleState(handle={self.handle!r}, q={self.q!r}, '
@@ -123,8 +139,10 @@ def state_into(k, q, index_ee, length, want_ee, R, p_rcm, p_ee, j_rcm, j_ee, j_i
             joints_interference_free(k, q))
 
 
-# Layout of the buffer of one configuration (see _evaluate_one).
-_R, _P_RCM, _P_EE, _J_RCM, _J_EE, _J_IDX, _VALUES, _END = 0, 9, 12, 15, 51, 87, 123, 132
+# Layout of the buffer of one configuration (see _evaluate_one): the EE position and the
+# quaternion adjacent, as PoseStamped orders them.
+_R, _P_RCM, _P_EE, _QUAT, _J_RCM, _J_EE, _J_IDX, _VALUES, _END = \
+    0, 9, 12, 15, 19, 55, 91, 127, 136
 
 
 @formula
@@ -142,6 +160,10 @@ def _evaluate_one(k, q, index_ee, length, want_ee, buf):
     for f in range(7):
         buf[_VALUES + f] = values[f]
     buf[_VALUES + 7], buf[_VALUES + 8] = within, free
+    quat = quaternion_of_rotation((buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6],
+                                   buf[7], buf[8]))
+    for m in range(4):
+        buf[_QUAT + m] = quat[m]
     # Finite joints give finite poses and Jacobians (trig and products); checked anyway,
     # because the node publishes them without looking again. (The indices are not checked:
     # the EE point's Yoshikawa value is not used and may be NaN.)

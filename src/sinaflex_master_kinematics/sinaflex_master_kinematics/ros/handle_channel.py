@@ -25,7 +25,7 @@ from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.jacobian import jacobian_in_ee_frame
 from sinaflex_master_kinematics.core.geometry import KINEMATIC_JOINTS
 from sinaflex_master_kinematics.core import monitor
-from sinaflex_master_kinematics.core.kinematics import link_points, quaternion_from_rotation
+from sinaflex_master_kinematics.core.kinematics import link_points
 from sinaflex_master_kinematics.core.monitor import (NOTE_REASONS, REJECTION_REASONS,
                                                      HandleHealth, SampleValidator,
                                                      SingularityHysteresis, classify_health)
@@ -169,30 +169,27 @@ class HandleChannel:
             R['dexterity'](self.dexterity.encode(
                 t, float(idx.manipulability), float(idx.translational_inverse_condition),
                 float(idx.rotational_inverse_condition), float(idx.sigma_min), near, within))
-        if L['cp'] or L['rcm_cp'] or L['kinematics']:
-            quat = quaternion_from_rotation(state.R_base_ee)
-            if L['cp']:
-                R['cp'](self.pose.encode(t, state.p_base_ee_m.tolist(), quat.tolist()))
-            if L['rcm_cp']:
-                R['rcm_cp'](self.pose.encode(t, state.p_base_rcm_m.tolist(), quat.tolist()))
+        if L['cp']:
+            R['cp'](self.pose.encode(t, state.pose_base_ee))
+        if L['rcm_cp']:
+            rcm_pose = np.concatenate((state.p_base_rcm_m, state.pose_base_ee[3:]))
+            R['rcm_cp'](self.pose.encode(t, rcm_pose))
         if L['js']:
             R['js'](self.joints.encode(t, paired.q, paired.qd, paired.effort))
         if L['cv'] and paired.qd:
             R['cv'](self.twist.encode(t, ee_twist_base(state.jacobian_ee_base,
                                                        paired.qd).tolist()))
         if L['spatial_jacobian']:
-            R['spatial_jacobian'](self.jacobian.encode(
-                state.jacobian_ee_base.ravel().tolist()))
+            R['spatial_jacobian'](self.jacobian.encode(state.jacobian_ee_base))
         if L['body_jacobian']:
             R['body_jacobian'](self.jacobian.encode(
-                jacobian_in_ee_frame(state.jacobian_ee_base, state.R_base_ee).ravel().tolist()))
+                jacobian_in_ee_frame(state.jacobian_ee_base, state.R_base_ee)))
         if L['rcm_jacobian']:
-            R['rcm_jacobian'](self.jacobian.encode(
-                state.jacobian_rcm_base.ravel().tolist()))
+            R['rcm_jacobian'](self.jacobian.encode(state.jacobian_rcm_base))
         if L['kinematics']:
             header = conversions.make_header(t, frame)
             kin = conversions.handle_kinematics(header, self.name, state, paired.gripper_rad,
-                                                near, quat)
+                                                near, state.pose_base_ee[3:])
             kin.within_limits = within
             self.publishers['kinematics'].publish(kin)
         if L['gripper']:

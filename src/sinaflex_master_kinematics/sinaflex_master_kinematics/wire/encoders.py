@@ -1,18 +1,24 @@
 """
-Hand CDR serializers of the node's fixed-layout outputs (pure: struct; no rclpy).
+Hand CDR serializers of the node's fixed-layout outputs (pure: struct, numpy; no rclpy).
 
 Little-endian plain CDR as rosidl lays the messages out. Each encoder prepares the bytes that
 never change (frame id, handle name, labels, joint names, and the padding between fields)
-once, so a message is one ``struct.pack`` (~1 us) where building the message object and
-letting rclpy convert and serialize it costs 10-20 us; the node publishes several per driver
-cycle and handle. The publishers take the bytes as they are (``Publisher.publish(bytes)``).
+once, so a message is one ``struct.pack`` or one copy of a float array (~1 us) where building
+the message object and letting rclpy convert and serialize it costs 10-20 us; the node
+publishes several per driver cycle and handle. The publishers take the bytes as they are
+(``Publisher.publish(bytes)``).
 Tests compare every encoder's output with rclpy's ``serialize_message`` of the same message.
 """
 
 import struct
 
+import numpy as np
+
 from sinaflex_master_kinematics.core.monitor import NS_PER_S
 from sinaflex_master_kinematics.wire.joint_state_cdr import AFTER_STAMP, CDR_LE_HEADER, CdrFields
+
+# The encapsulation header and a builtin_interfaces/Time: how every stamped payload starts.
+_STAMPED = struct.Struct('<4siI')
 JACOBIAN_ROWS = 'rows [vx vy vz wx wy wz]'
 JACOBIAN_COLS = 'cols [theta1 theta2 theta3 yaw pitch roll]'
 
@@ -27,14 +33,16 @@ class PoseStampedEncoder:
     """geometry_msgs/PoseStamped of one frame: (stamp, position [m], quaternion xyzw)."""
 
     def __init__(self, frame_id: str):
-        middle = _header_fields(frame_id, 8).data
-        self._struct = struct.Struct(f'<4siI{len(middle)}s7d')
-        self._middle = middle
+        self._middle = _header_fields(frame_id, 8).data
 
-    def encode(self, stamp_ns: int, p, quat_xyzw) -> bytes:
-        """Return the serialized message."""
+    def encode(self, stamp_ns: int, pose) -> bytes:
+        """Return the serialized message of 7 floats: position [m], quaternion xyzw."""
+        # A float64 array (the core's pose_base_ee) is copied once, without Python floats.
+        values = np.asarray(pose, dtype='<f8').tobytes()
+        if len(values) != 56:
+            raise ValueError(f'a pose has 7 values, got {len(values) // 8}')
         sec, nanosec = divmod(stamp_ns, NS_PER_S)
-        return self._struct.pack(CDR_LE_HEADER, sec, nanosec, self._middle, *p, *quat_xyzw)
+        return b''.join((_STAMPED.pack(CDR_LE_HEADER, sec, nanosec), self._middle, values))
 
 
 class TwistStampedEncoder:
@@ -68,12 +76,14 @@ class JacobianEncoder:
             fields.count(stride)
         fields.count(0)                  # data_offset
         fields.count(36, 8)
-        self._struct = struct.Struct(f'<4s{len(fields.data)}s36d')
-        self._prefix = fields.data
+        self._prefix = CDR_LE_HEADER + fields.data
 
-    def encode(self, jacobian_flat) -> bytes:
-        """Return the serialized message of 36 row-major entries."""
-        return self._struct.pack(CDR_LE_HEADER, self._prefix, *jacobian_flat)
+    def encode(self, jacobian) -> bytes:
+        """Return the serialized message of a 6x6 Jacobian (or its 36 entries, row-major)."""
+        values = np.asarray(jacobian, dtype='<f8').tobytes()     # row-major, one copy
+        if len(values) != 288:
+            raise ValueError(f'a Jacobian has 36 entries, got {len(values) // 8}')
+        return self._prefix + values
 
 
 class JointStateEncoder:
