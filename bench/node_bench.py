@@ -190,7 +190,8 @@ def run(rate, duration, executor, policy, quiet=False, depth=100, rt=0, nice=0,
                p99=np.percentile(lat, 99), max=lat.max(), n_lat=len(lat),
                rss_mib=(rss0, rss1), host_slowdown_p50=np.median(slowdown),
                host_slowdown_p90=np.percentile(slowdown, 90),
-               host_slow_fraction=float(np.mean(slowdown > 1.5)))
+               host_slow_fraction=float(np.mean(slowdown > 1.5)),
+               host_unit_us=float(reference))
     if not quiet:
         print(f"rate {rate:.0f} Hz/stream, {executor} executor, {policy}, depth {depth}"
               f"{f', SCHED_FIFO {rt}' if rt else ''}{f', nice {nice}' if nice else ''}, "
@@ -203,7 +204,8 @@ def run(rate, duration, executor, policy, quiet=False, depth=100, rt=0, nice=0,
               f"({len(lat)} outputs); inside the node (stamp to publish) p99 {node_p99:.2f} ms "
               f"(median of its 1-s windows); CPU: node {cpu:.0f} %, simulator {cpu_sim:.0f} %, "
               f"observer {cpu_obs:.0f} %; node RSS {rss0:.0f} -> {rss1:.0f} MiB; host: a fixed "
-              f"work unit took {out['host_slowdown_p50']:.2f}x (median) / "
+              f"work unit took {out['host_unit_us']:.0f} us before the run (comparable "
+              f"between sessions), then {out['host_slowdown_p50']:.2f}x (median) / "
               f"{out['host_slowdown_p90']:.2f}x (p90) its time before the run, >1.5x in "
               f"{100 * out['host_slow_fraction']:.0f} % of the run")
     return out

@@ -9,7 +9,8 @@
   sample and reader: at 1 kHz per handle with a recorder on four topics of both handles,
   8,000 thread wake-ups a second, most of what a reliable reader cost the node
   (bench/node_bench.py: node CPU 69-72 % -> 54-56 %, p99 latency 36-81 ms -> 3 ms).
-  A lost sample is still repaired: a reader NACKs it again at the writer's next heartbeat.
+  Repair is unchanged: a reader NACKs a lost sample again at the writer's next heartbeat
+  (every 3 s, Fast DDS's default), and it is resent if still in the writer's history.
   The ROS QoS of each topic (reliability, history, depth, durability) still comes from the
   node; a profile of your own replaces this file: copy the <times> element into it.
 -->
