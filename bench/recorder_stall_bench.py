@@ -31,7 +31,7 @@ TOPICS = ('measured_cp', 'measured_js', 'spatial/jacobian', 'dexterity')
 
 
 def record(seconds):
-    """The recorder process: count messages per topic for ``seconds``; print them (JSON)."""
+    """Count messages per topic for ``seconds`` (the recorder process); print them as JSON."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
