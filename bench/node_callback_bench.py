@@ -74,13 +74,17 @@ def main():
             ch.pairer.last_paired_stamp_ns = 0
             ch.pairer.pending = None
         times = np.empty(len(work))
+        completed = np.zeros(len(work), dtype=bool)      # the input published an output
         clock = time.perf_counter_ns
         for i, (ch, stream, buf) in enumerate(work):
             if thrash is not None:
                 thrash += 1.0
+            before = ch.health.published
             t = clock()
             call(ch, stream, buf)
             times[i] = clock() - t
+            completed[i] = ch.health.published != before
+        one_pass.completed = completed
         return times / 1e3
 
     one_pass()                                   # warm-up
@@ -93,7 +97,7 @@ def main():
     for _ in range(3):
         t = one_pass()
         if best is None or np.median(t) < np.median(best):
-            best = t
+            best, completed = t, one_pass.completed
     published = sum(ch.health.published for ch in channels.values())
     rejected = sum(sum(ch.rejected.values()) for ch in channels.values())
     what = 'all outputs' if args.all_outputs else 'recorder topics' if args.recorder else \
@@ -102,6 +106,12 @@ def main():
           f"median {np.median(best):.1f} us, p99 {np.percentile(best, 99):.1f} us, max "
           f"{best.max():.0f} us per input message ({len(work)} messages, best of 3 passes; "
           f"{published} outputs, {rejected} rejected)")
+    # Under cycle pairing half the inputs complete a cycle (and publish) and half wait for
+    # their partner: the median above lies between the two.
+    if completed.any() and not completed.all():
+        print(f"  inputs that completed a cycle: median {np.median(best[completed]):.1f} us; "
+              f"that waited: median {np.median(best[~completed]):.1f} us; per output (all "
+              f"inputs' time / outputs) {best.sum() / completed.sum():.1f} us")
     for mib in args.thrash_mib:
         t = one_pass(np.zeros(max(1, int(mib * 2**20 / 8))))
         print(f'  with {mib:g} MiB written between two messages: median {np.median(t):.1f} us, '
