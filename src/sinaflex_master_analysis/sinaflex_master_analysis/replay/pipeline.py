@@ -20,7 +20,7 @@ import numpy as np
 
 from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.kinematics import HandleModel
-from sinaflex_master_kinematics.core.monitor import NON_FINITE_OUTPUT, within_limits
+from sinaflex_master_kinematics.core.monitor import NON_FINITE_OUTPUT, stamp_ns, within_limits
 from sinaflex_master_kinematics.core.pairing import (HandlePairer, PairedSample, Rejection,
                                                      new_stream_sample, stream_joints,
                                                      validate_samples)
@@ -37,11 +37,6 @@ from sinaflex_master_analysis.bag.record_walk import gather_rows
 
 KINEMATICS_TYPE = 'sinaflex_master_msgs/msg/HandleKinematics'
 FLUSH_EVERY = 65536     # payloads buffered per topic before they are decoded (bounded RAM)
-
-
-def stamp_ns(sec, nanosec):
-    """Return a builtin_interfaces/Time as integer nanoseconds."""
-    return int(sec) * 1_000_000_000 + int(nanosec)
 
 
 class ReplayError(Exception):
@@ -548,7 +543,7 @@ def compare_recorded(model, hr: HandleReplay, records, schema, characteristic_le
     for _, payload in records:
         try:
             m = decoder(payload)
-            stamp = stamp_ns(m.header.stamp.sec, m.header.stamp.nanosec)
+            stamp = stamp_ns(int(m.header.stamp.sec), int(m.header.stamp.nanosec))
         except Exception:  # noqa: BLE001 - any decoder failure is counted, never fatal
             undecodable += 1
             continue
