@@ -84,8 +84,7 @@ def main():
             call(ch, stream, buf)
             times[i] = clock() - t
             completed[i] = ch.health.published != before
-        one_pass.completed = completed
-        return times / 1e3
+        return times / 1e3, completed
 
     one_pass()                                   # warm-up
     # After the warm-up: a channel's first input refreshes the subscriber counts (none here).
@@ -95,9 +94,9 @@ def main():
         ch.listening = {k: args.all_outputs or k in recorded for k in ch.listening}
     best = None
     for _ in range(3):
-        t = one_pass()
+        t, done = one_pass()
         if best is None or np.median(t) < np.median(best):
-            best, completed = t, one_pass.completed
+            best, completed = t, done
     published = sum(ch.health.published for ch in channels.values())
     rejected = sum(sum(ch.rejected.values()) for ch in channels.values())
     what = 'all outputs' if args.all_outputs else 'recorder topics' if args.recorder else \
@@ -113,7 +112,7 @@ def main():
               f"that waited: median {np.median(best[~completed]):.1f} us; per output (all "
               f"inputs' time / outputs) {best.sum() / completed.sum():.1f} us")
     for mib in args.thrash_mib:
-        t = one_pass(np.zeros(max(1, int(mib * 2**20 / 8))))
+        t, _ = one_pass(np.zeros(max(1, int(mib * 2**20 / 8))))
         print(f'  with {mib:g} MiB written between two messages: median {np.median(t):.1f} us, '
               f'p99 {np.percentile(t, 99):.1f} us')
     if args.profile:

@@ -91,7 +91,7 @@ class HandleState:
 
         The quaternion is of ``R_base_ee`` (w >= 0). For one configuration it is a view of
         the compiled call's buffer (PoseStamped's field order, so the node serializes it
-        with one copy); for a batch it is computed on first use.
+        with one copy); for a batch it is computed each time it is read.
         """
         if self._buffer is not None:
             return self._view(_P_EE, _J_RCM, (7,))

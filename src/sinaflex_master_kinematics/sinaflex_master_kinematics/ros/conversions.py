@@ -77,7 +77,7 @@ def _finite_or(value, fallback):
 
 
 def handle_kinematics(header: Header, handle: str, state: HandleState, gripper_rad: float,
-                      near_singular: bool, quat_xyzw=None) -> HandleKinematics:
+                      near_singular: bool) -> HandleKinematics:
     """sinaflex_master_msgs/HandleKinematics from one configuration's HandleState."""
     idx = state.indices
     msg = HandleKinematics()
@@ -85,8 +85,7 @@ def handle_kinematics(header: Header, handle: str, state: HandleState, gripper_r
     msg.handle = handle
     msg.joint_positions = np.asarray(state.q, dtype=float)
     msg.gripper_position = float(gripper_rad)
-    if quat_xyzw is None:
-        quat_xyzw = quaternion_from_rotation(state.R_base_ee)
+    quat_xyzw = state.pose_base_ee[3:]       # computed with the pose (core.evaluation)
     msg.rcm_pose = pose(state.R_base_ee, state.p_base_rcm_m, quat_xyzw)
     msg.ee_pose = pose(state.R_base_ee, state.p_base_ee_m, quat_xyzw)
     msg.jacobian = np.ascontiguousarray(state.jacobian_rcm_base).ravel()

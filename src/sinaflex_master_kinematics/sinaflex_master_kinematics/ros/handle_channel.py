@@ -177,8 +177,7 @@ class HandleChannel:
         if L['js']:
             R['js'](self.joints.encode(t, paired.q, paired.qd, paired.effort))
         if L['cv'] and paired.qd:
-            R['cv'](self.twist.encode(t, ee_twist_base(state.jacobian_ee_base,
-                                                       paired.qd).tolist()))
+            R['cv'](self.twist.encode(t, ee_twist_base(state.jacobian_ee_base, paired.qd)))
         if L['spatial_jacobian']:
             R['spatial_jacobian'](self.jacobian.encode(state.jacobian_ee_base))
         if L['body_jacobian']:
@@ -189,7 +188,7 @@ class HandleChannel:
         if L['kinematics']:
             header = conversions.make_header(t, frame)
             kin = conversions.handle_kinematics(header, self.name, state, paired.gripper_rad,
-                                                near, state.pose_base_ee[3:])
+                                                near)
             kin.within_limits = within
             self.publishers['kinematics'].publish(kin)
         if L['gripper']:

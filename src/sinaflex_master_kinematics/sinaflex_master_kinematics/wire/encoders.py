@@ -29,6 +29,16 @@ def _header_fields(frame_id: str, align_next: int) -> CdrFields:
     return fields
 
 
+def _stamped_floats(stamp_ns: int, middle: bytes, values, count: int, what: str) -> bytes:
+    """Return header, stamp, the prepared ``middle`` and ``count`` float64 of a message."""
+    # A float64 array (the core's pose_base_ee) is copied once, without Python floats.
+    raw = np.asarray(values, dtype='<f8').tobytes()
+    if len(raw) != 8 * count:
+        raise ValueError(f'a {what} has {count} values, got {len(raw) // 8}')
+    sec, nanosec = divmod(stamp_ns, NS_PER_S)
+    return b''.join((_STAMPED.pack(CDR_LE_HEADER, sec, nanosec), middle, raw))
+
+
 class PoseStampedEncoder:
     """geometry_msgs/PoseStamped of one frame: (stamp, position [m], quaternion xyzw)."""
 
@@ -37,26 +47,18 @@ class PoseStampedEncoder:
 
     def encode(self, stamp_ns: int, pose) -> bytes:
         """Return the serialized message of 7 floats: position [m], quaternion xyzw."""
-        # A float64 array (the core's pose_base_ee) is copied once, without Python floats.
-        values = np.asarray(pose, dtype='<f8').tobytes()
-        if len(values) != 56:
-            raise ValueError(f'a pose has 7 values, got {len(values) // 8}')
-        sec, nanosec = divmod(stamp_ns, NS_PER_S)
-        return b''.join((_STAMPED.pack(CDR_LE_HEADER, sec, nanosec), self._middle, values))
+        return _stamped_floats(stamp_ns, self._middle, pose, 7, 'pose')
 
 
 class TwistStampedEncoder:
     """geometry_msgs/TwistStamped of one frame: (stamp, twist [vx vy vz wx wy wz])."""
 
     def __init__(self, frame_id: str):
-        middle = _header_fields(frame_id, 8).data
-        self._struct = struct.Struct(f'<4siI{len(middle)}s6d')
-        self._middle = middle
+        self._middle = _header_fields(frame_id, 8).data
 
     def encode(self, stamp_ns: int, twist) -> bytes:
-        """Return the serialized message (linear [m/s] then angular [rad/s])."""
-        sec, nanosec = divmod(stamp_ns, NS_PER_S)
-        return self._struct.pack(CDR_LE_HEADER, sec, nanosec, self._middle, *twist)
+        """Return the serialized message of 6 floats: linear [m/s], then angular [rad/s]."""
+        return _stamped_floats(stamp_ns, self._middle, twist, 6, 'twist')
 
 
 class JacobianEncoder:
