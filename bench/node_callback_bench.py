@@ -91,7 +91,7 @@ def main():
     for ch in channels.values():
         recorded = ('cp', 'js', 'spatial_jacobian', 'dexterity') if args.recorder else \
             ('dexterity',)
-        ch.listening = {k: args.all_outputs or k in recorded for k in ch.listening}
+        ch.set_listening({k: args.all_outputs or k in recorded for k in ch.listening})
     best = None
     for _ in range(3):
         t, done = one_pass()

@@ -138,8 +138,9 @@ def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
     ch = n.channels['left']
     monkeypatch.setattr(ch, 'model', dataclasses.replace(ch.model, upper_arm_length_m=math.nan))
     published = []
-    n._refresh_listening = lambda ch: None
-    ch.listening = {k: True for k in ch.listening}
+    # Every output listened to, and kept so when the first input refreshes the counts.
+    monkeypatch.setattr(ch, 'refresh_listening', lambda: None)
+    ch.set_listening({k: True for k in ch.listening})
     for pub in ch.publishers.values():
         pub.publish = published.append
     ch.raw = {k: published.append for k in ch.raw}

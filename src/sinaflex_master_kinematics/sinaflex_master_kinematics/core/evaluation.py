@@ -65,9 +65,11 @@ class HandleState:
         state._arrays, state._buffer = None, (buffer, has_ee)
         return state
 
-    def _view(self, start, stop, shape):
-        # One configuration: a view of the buffer (each property makes only its own).
-        return self._buffer[0][start:stop].reshape(shape)
+    def _view(self, start, stop, shape=None):
+        # One configuration: a view of the buffer (each property makes only its own; a flat
+        # slice is already a vector).
+        view = self._buffer[0][start:stop]
+        return view if shape is None else view.reshape(shape)
 
     @property
     def R_base_ee(self) -> np.ndarray:
@@ -77,12 +79,12 @@ class HandleState:
     @property
     def p_base_rcm_m(self) -> np.ndarray:
         """RCM position in the base frame [m], (..., 3)."""
-        return self._arrays[1] if self._buffer is None else self._view(_P_RCM, _P_EE, (3,))
+        return self._arrays[1] if self._buffer is None else self._view(_P_RCM, _P_EE)
 
     @property
     def p_base_ee_m(self) -> np.ndarray:
         """EE position in the base frame [m], (..., 3)."""
-        return self._arrays[2] if self._buffer is None else self._view(_P_EE, _QUAT, (3,))
+        return self._arrays[2] if self._buffer is None else self._view(_P_EE, _QUAT)
 
     @property
     def pose_base_ee(self) -> np.ndarray:
@@ -94,7 +96,7 @@ class HandleState:
         with one copy); for a batch it is computed each time it is read.
         """
         if self._buffer is not None:
-            return self._view(_P_EE, _J_RCM, (7,))
+            return self._view(_P_EE, _J_RCM)
         return np.concatenate([self.p_base_ee_m, quaternion_from_rotation(self.R_base_ee)],
                               axis=-1)
 

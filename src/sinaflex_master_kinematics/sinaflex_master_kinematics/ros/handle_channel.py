@@ -89,7 +89,8 @@ class HandleChannel:
         self.joints = encoders.JointStateEncoder([joint_names[j] for j in KINEMATIC_JOINTS],
                                                  frame)
         self.gripper = encoders.JointStateEncoder([f'{name}_gripper'], frame)
-        self.publishers, self.raw, self.listening = {}, {}, {k: False for k in OUTPUTS}
+        self.publishers, self.raw = {}, {}
+        self.set_listening({k: False for k in OUTPUTS})
         lo, hi = model.geometry.limits_array()      # warm up before the first sample
         for ee in (False, True):
             evaluate(model, 0.5 * (np.array(lo) + np.array(hi)), ee_jacobian=ee,
@@ -153,13 +154,17 @@ class HandleChannel:
 
     def refresh_listening(self):
         """Note which outputs have subscribers (outputs nobody reads are not built)."""
-        self.listening = {k: p.get_subscription_count() > 0 for k, p in self.publishers.items()}
+        self.set_listening({k: p.get_subscription_count() > 0
+                            for k, p in self.publishers.items()})
+
+    def set_listening(self, listening):
+        """Take which outputs (keys of OUTPUTS) have subscribers."""
+        self.listening = L = dict(listening)
+        self._ee_read = L['kinematics'] or L['spatial_jacobian'] or L['body_jacobian']
 
     def wants_ee_jacobian(self, paired) -> bool:
         """Return whether an output of this sample needs the EE Jacobian."""
-        L = self.listening
-        return L['kinematics'] or L['spatial_jacobian'] or L['body_jacobian'] or \
-            (L['cv'] and bool(paired.qd))
+        return self._ee_read or (self.listening['cv'] and bool(paired.qd))
 
     def publish(self, paired, state, within, frame):
         """Publish every listened-to output of one computed sample."""
@@ -167,8 +172,8 @@ class HandleChannel:
         near, idx = self.hysteresis.near_singular, state.indices
         if L['dexterity']:
             R['dexterity'](self.dexterity.encode(
-                t, float(idx.manipulability), float(idx.translational_inverse_condition),
-                float(idx.rotational_inverse_condition), float(idx.sigma_min), near, within))
+                t, idx.manipulability, idx.translational_inverse_condition,
+                idx.rotational_inverse_condition, idx.sigma_min, near, within))
         if L['cp']:
             R['cp'](self.pose.encode(t, state.pose_base_ee))
         if L['rcm_cp']:

@@ -9,6 +9,7 @@ CdrFields lays out the fixed middle of such a payload (also for conversions'
 DexterityEncoder), so that the alignment rules are written once.
 """
 
+import operator
 import struct
 
 import numpy as np
@@ -106,30 +107,60 @@ class JointStateReader:
     def read(self, buf):
         """Return (sec, nanosec, names (tuple), positions, velocities, efforts) of a payload."""
         t = self._template
-        if t is not None and len(buf) == t[0]:
-            for a, b, ref in t[1]:
-                if buf[a:b] != ref:
-                    break
-            else:
-                # One unpack for the stamp and the three arrays (the bytes between skipped).
-                v = t[3].unpack_from(buf, 4)
-                i, j = t[4]
-                return v[0], v[1], t[2], v[2:i], v[i:j], v[j:]
+        if t is not None and len(buf) == t.size:
+            # One unpack of the whole payload: the structural chunks, the stamp, the arrays.
+            v = t.unpack(buf)
+            if t.structure(v) == t.reference:
+                (p, q), (r, s), (u, w) = t.arrays
+                return v[t.stamp], v[t.stamp + 1], t.names, v[p:q], v[r:s], v[u:w]
         d = decode_joint_state(buf, self.max_names)
         names = tuple(d['name'])
-        if d['little_endian']:
-            content = [(a, b, bytes(buf[a:b])) for a, b in _merged(d['content'])]
-            fmt, o, ends = '<iI', 12, []
-            for offset, k in d['offsets']:
-                if k:
-                    fmt += f'{offset - o}x{k}d'
-                    o = offset + 8 * k
-                ends.append((ends[-1] if ends else 2) + k)
-            self._template = (len(buf), content, names, struct.Struct(fmt), ends[:2])
-        else:
-            self._template = None
+        self._template = _Template(buf, d, names) if d['little_endian'] else None
         return (d['sec'], d['nanosec'], names, tuple(d['position'].tolist()),
                 tuple(d['velocity'].tolist()), tuple(d['effort'].tolist()))
+
+
+class _Template:
+    """
+    The layout of one little-endian JointState payload, for reading the next ones alike.
+
+    One struct spans the whole payload: each structural byte range (``content`` of
+    :func:`decode_joint_state`) as a bytes chunk, the stamp, the float arrays; padding and
+    slack skipped. A later payload of the same size is read by one unpack, and has this one's
+    structure when its chunks equal ``reference``.
+    """
+
+    def __init__(self, buf, decoded, names):
+        pieces = [(a, b, 'chunk') for a, b in _merged(decoded['content'])]
+        pieces.append((4, AFTER_STAMP, 'stamp'))
+        pieces += [(o, o + 8 * k, k) for o, k in decoded['offsets']]
+        fmt, pos, chunks, self.arrays, self.stamp = ['<'], 0, [], [], 0
+        index = 0                                 # of the next value in the unpacked tuple
+        for a, b, kind in sorted(pieces, key=lambda piece: piece[0]):
+            if a > pos:
+                fmt.append(f'{a - pos}x')
+            if kind == 'chunk':
+                fmt.append(f'{b - a}s')
+                chunks.append(index)
+                index += 1
+            elif kind == 'stamp':
+                fmt.append('iI')
+                self.stamp = index
+                index += 2
+            else:                                 # a float array of `kind` values
+                fmt.append(f'{kind}d' if kind else '')
+                self.arrays.append((index, index + kind))
+                index += kind
+            pos = max(pos, b)
+        if len(buf) > pos:
+            fmt.append(f'{len(buf) - pos}x')
+        self.size = len(buf)
+        self.unpack = struct.Struct(''.join(fmt)).unpack
+        # itemgetter of two or more indices returns a tuple (there are always two chunks:
+        # the encapsulation header and the frame id's length).
+        self.structure = operator.itemgetter(*chunks)
+        self.reference = self.structure(self.unpack(bytes(buf)))
+        self.names = names
 
 
 class CdrFields:
