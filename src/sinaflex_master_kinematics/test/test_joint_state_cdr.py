@@ -56,6 +56,38 @@ def test_a_change_of_names_or_layout_is_decoded_afresh():
         (7.0, 8.0, 9.0)
 
 
+
+def test_one_reader_over_random_layouts_with_garbage_padding_equals_rclpy(rng):
+    # The reader keeps one layout and reads the next payload of the same size with it: a
+    # payload of another structure (names, counts, frame id) of the same size must not pass
+    # as the kept one, and bytes outside the structure and the values (padding, slack:
+    # uninitialised in Fast DDS's output) must not matter.
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    reader = JointStateReader()
+    layouts = [(('theta1', 'theta2', 'theta3'), ''), (('theta1', 'theta2', 'theta4'), ''),
+               (('yaw', 'pitch', 'roll', 'gripper'), 'base'), (('yaw', 'pitch'), 'base'),
+               (('a', 'bb', 'ccc'), 'x'), (('a', 'bb', 'cc'), 'xy')]
+    for i in range(400):
+        names, frame_id = layouts[rng.integers(len(layouts))]
+        n = len(names)
+        velocity = rng.normal(size=n) if rng.random() < 0.3 else ()
+        effort = rng.normal(size=n) if rng.random() < 0.2 else ()
+        raw, _ = payload(1_797_000_000_000_000_000 + i, list(names), rng.normal(size=n),
+                         frame_id, velocity, effort)
+        d = decode_joint_state(raw)
+        kept = sorted(d['content'] + [(4, 12)] + [(o, o + 8 * k) for o, k in d['offsets']])
+        noisy = bytearray(raw)
+        for k in range(len(noisy)):
+            if not any(a <= k < b for a, b in kept):
+                noisy[k] = int(rng.integers(256))
+        want = deserialize_message(bytes(noisy), JointState)
+        sec, nanosec, got_names, pos, vel, eff = reader.read(bytes(noisy))
+        assert (sec, nanosec) == (want.header.stamp.sec, want.header.stamp.nanosec)
+        assert got_names == tuple(want.name)
+        assert (pos, vel, eff) == (tuple(want.position), tuple(want.velocity),
+                                   tuple(want.effort))
+
 def test_more_names_than_the_bound_raise_before_they_are_read():
     reader = JointStateReader(max_names=1000)
     names = [f'j{k}' for k in range(1001)]
