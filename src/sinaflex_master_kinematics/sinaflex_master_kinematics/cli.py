@@ -180,12 +180,18 @@ def read_batch_csv(path):
     return np.array(rows)
 
 
-def _load_model(args):
+def _load_geometry(path, what='geometry: '):
+    """Return the geometry of a file (None: the package's); a bad one is an InputError."""
     try:
-        geometry = load_geometry(args.geometry)
-        return HandleModel.from_geometry(geometry, args.handle)
+        return load_geometry(path)
     except GeometryError as exc:
-        raise InputError(f'geometry: {exc}') from None
+        raise InputError(f'{what}{exc}') from None
+
+
+def _load_model(args):
+    geometry = _load_geometry(args.geometry)
+    try:
+        return HandleModel.from_geometry(geometry, args.handle)
     except ValueError as exc:
         raise InputError(str(exc)) from None
 
@@ -218,10 +224,7 @@ def cmd_fk(args, out):
 
 def cmd_poses(args, out):
     """Run the ``poses`` subcommand: print the named poses of both handles as a table."""
-    try:
-        geometry = load_geometry(args.geometry)
-    except GeometryError as exc:
-        raise InputError(f'geometry: {exc}') from None
+    geometry = _load_geometry(args.geometry)
     header = (f"{'pose':<14}{'handle':<7}{'EE x [mm]':>10}{'EE y [mm]':>10}{'EE z [mm]':>10}"
               f"{'cond':>9}{'manip':>8}{'transl':>8}{'rot':>7}{'yoshik':>9}  flags")
     lines = [header, '-' * len(header)]
@@ -245,10 +248,7 @@ def cmd_poses(args, out):
 
 def cmd_check_geometry(args, out):
     """Run the ``check-geometry`` subcommand."""
-    try:
-        geometry = load_geometry(args.file)
-    except GeometryError as exc:
-        raise InputError(str(exc)) from None
+    geometry = _load_geometry(args.file, what='')
     out.write(f'{args.file}: valid (handles: {", ".join(geometry.handles)}; '
               f'sha256 {geometry.sha256()[:16]})\n')
     return 0
@@ -256,10 +256,7 @@ def cmd_check_geometry(args, out):
 
 def cmd_urdf(args, out):
     """Run the ``urdf`` subcommand: write the console's URDF from the kinematics' geometry."""
-    try:
-        geometry = load_geometry(args.geometry)
-    except GeometryError as exc:
-        raise InputError(f'geometry: {exc}') from None
+    geometry = _load_geometry(args.geometry)
     text = console_urdf(geometry, geometry.handles)
     if args.out in (None, '-'):
         out.write(text)

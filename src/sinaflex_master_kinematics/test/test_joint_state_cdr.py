@@ -56,7 +56,6 @@ def test_a_change_of_names_or_layout_is_decoded_afresh():
         (7.0, 8.0, 9.0)
 
 
-
 def test_one_reader_over_random_layouts_with_garbage_padding_equals_rclpy(rng):
     # The reader keeps one layout and reads the next payload of the same size with it: a
     # payload of another structure (names, counts, frame id) of the same size must not pass
@@ -87,6 +86,7 @@ def test_one_reader_over_random_layouts_with_garbage_padding_equals_rclpy(rng):
         assert got_names == tuple(want.name)
         assert (pos, vel, eff) == (tuple(want.position), tuple(want.velocity),
                                    tuple(want.effort))
+
 
 def test_more_names_than_the_bound_raise_before_they_are_read():
     reader = JointStateReader(max_names=1000)
