@@ -110,6 +110,16 @@ def assert_same_as_mcap(path, seeking=True):
 
 # --- files from the mcap library's Writer -------------------------------------------------
 
+def start_joint_state_mcap(f, ts, **options):
+    """Return an mcap Writer started on f, and its motor and encoder JointState channels."""
+    from mcap.writer import Writer
+    w = Writer(f, **options)
+    w.start('ros2', 'test_hostile_chunks')
+    js = w.register_schema(JS, 'ros2msg', schema_text(ts).encode())
+    motor, encoder = (w.register_channel(t, 'cdr', js) for t in (MOTOR, ENCODER))
+    return w, motor, encoder
+
+
 def write_with_mcap(path, ts, n=60, chunk_size=1024, compression='none', vary_lengths=False,
                     log_time=None):
     """
@@ -118,19 +128,16 @@ def write_with_mcap(path, ts, n=60, chunk_size=1024, compression='none', vary_le
     ``vary_lengths``: the encoder's names change length from message to message (so do its
     payloads). ``log_time(k)`` overrides the k-th motor message's log time.
     """
-    from mcap.writer import CompressionType, Writer
+    from mcap.writer import CompressionType
     comp = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
             'lz4': CompressionType.LZ4}[compression]
     String = ts.types['std_msgs/msg/String']
     rng = np.random.default_rng(7)
     with open(path, 'wb') as f:
-        w = Writer(f, chunk_size=chunk_size, compression=comp)
-        w.start('ros2', 'test_hostile_chunks')
-        js = w.register_schema(JS, 'ros2msg', schema_text(ts).encode())
+        w, motor, encoder = start_joint_state_mcap(f, ts, chunk_size=chunk_size,
+                                                   compression=comp)
         st = w.register_schema('std_msgs/msg/String', 'ros2msg',
                                schema_text(ts, 'std_msgs/msg/String').encode())
-        motor = w.register_channel(MOTOR, 'cdr', js)
-        encoder = w.register_channel(ENCODER, 'cdr', js)
         chatter = w.register_channel('/chatter', 'cdr', st)
         for k in range(n):
             t = T0_NS + k * 5_000_000
@@ -479,7 +486,6 @@ def test_a_chunk_of_tiny_records_costs_memory_in_proportion_to_the_chunk(tmp_pat
 def test_a_stamp_that_is_not_a_time_is_rejected_as_the_node_rejects_it(tmp_path, typestore):
     # nanosec >= 1e9 (or sec < 0) is INVALID_STAMP for the node. As one integer, sec - 1 and
     # nanosec + 1e9 are the same nanoseconds as a valid stamp: the replay must not accept it.
-    from mcap.writer import Writer
     from sinaflex_master_kinematics.core.geometry import load_geometry
     from sinaflex_master_kinematics.core.monitor import SampleValidator
     from sinaflex_master_kinematics.sim.trajectory import driver_readings
@@ -487,10 +493,7 @@ def test_a_stamp_that_is_not_a_time_is_rejected_as_the_node_rejects_it(tmp_path,
     path = tmp_path / 'stamps.mcap'
     bad = {3: 'nanosec', 11: 'nanosec', 12: 'negative', 40: 'nanosec'}
     with open(path, 'wb') as f:
-        w = Writer(f, chunk_size=4096)
-        w.start('ros2', 'test_hostile_chunks')
-        js = w.register_schema(JS, 'ros2msg', schema_text(typestore).encode())
-        motor, encoder = (w.register_channel(t, 'cdr', js) for t in (MOTOR, ENCODER))
+        w, motor, encoder = start_joint_state_mcap(f, typestore, chunk_size=4096)
         for k in range(60):
             t = T0_NS + k * 10_000_000
             q_motor, q_encoder = driver_readings(geometry, 'left', k / 100)
@@ -531,7 +534,6 @@ def test_payload_lengths_and_name_orders_varying_per_message_replay_the_same(
     # and the encoder's name order changing from message to message (so its payloads fall
     # into many (k, L) blocks, and rows of one length into several templates). The node's
     # rules do not depend on either: every replayed number must be the same.
-    from mcap.writer import Writer
     from sinaflex_master_kinematics.core.geometry import load_geometry
     from sinaflex_master_kinematics.sim.trajectory import driver_readings
     geometry = load_geometry()
@@ -539,10 +541,7 @@ def test_payload_lengths_and_name_orders_varying_per_message_replay_the_same(
 
     def write(path, varying):
         with open(path, 'wb') as f:
-            w = Writer(f, chunk_size=3000)
-            w.start('ros2', 'test_hostile_chunks')
-            js = w.register_schema(JS, 'ros2msg', schema_text(typestore).encode())
-            motor, encoder = (w.register_channel(t, 'cdr', js) for t in (MOTOR, ENCODER))
+            w, motor, encoder = start_joint_state_mcap(f, typestore, chunk_size=3000)
             for k in range(120):
                 t = T0_NS + k * 10_000_000
                 q_motor, q_encoder = driver_readings(geometry, 'left', k / 100)
