@@ -60,12 +60,13 @@ def record(seconds):
     print(json.dumps(counts), flush=True)
 
 
-def run(profile, stall_ms, duration):
+def run(profile, stall_ms, duration, params=()):
     """One run; return {topic: cycles missing at the recorder}."""
     if profile:
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = profile
     domain, tmp = random_domain_id(), tempfile.mkdtemp(prefix='stall-bench-')
-    node = start_process(['kinematics_node'], domain, f'{tmp}/node.log')
+    node = start_process(['kinematics_node', '--ros-args',
+                          *[a for p in params for a in ('-p', p)]], domain, f'{tmp}/node.log')
     recorder = subprocess.Popen([sys.executable, __file__, '--record', str(duration + 15)],
                                 env=ros_env(domain), stdout=subprocess.PIPE, text=True)
     time.sleep(5.0)            # the recorder matched with the node before the first sample
@@ -93,12 +94,14 @@ def main():
     ap.add_argument('--stall-ms', type=float, default=150.0, help='each stop (default 150)')
     ap.add_argument('--duration', type=float, default=12.0, help='seconds (default 12)')
     ap.add_argument('--runs', type=int, default=1)
+    ap.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
+                    help='one more parameter of the node (repeatable), e.g. output_depth:=1000')
     ap.add_argument('--record', type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.record is not None:
         return record(args.record)
     for _ in range(args.runs):
-        lost = run(args.profile, args.stall_ms, args.duration)
+        lost = run(args.profile, args.stall_ms, args.duration, args.param)
         print(f"profile {args.profile or 'package default'}: {args.stall_ms:.0f} ms stops "
               f"every 2 s for {args.duration:.0f} s; cycles missing per topic "
               f"{min(lost.values())}-{max(lost.values())} ({json.dumps(lost)})")

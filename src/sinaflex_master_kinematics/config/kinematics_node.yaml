@@ -32,8 +32,8 @@ sinaflex_kinematics:
     input_qos: sensor_data
     # input queue depth (range 1 .. 1000)
     input_depth: 100
-    # output queue depth (reliable, keep last) (range 1 .. 1000)
-    output_depth: 100
+    # output queue depth (reliable, keep last) (range 1 .. 10000)
+    output_depth: 1000
     # a stream silent for longer marks its handle stale [s] (range 0.005 .. 60.0)
     input_deadline_s: 0.1
     # index watched for near_singular: manipulability (full J), translational or rotational

@@ -64,7 +64,10 @@ PARAMETERS: Tuple[Param, ...] = (
     # 100: 0.1 s of a 1 kHz stream, so a node held off for ~10 ms by a busy host (a
     # recorder, a compiler) does not drop inputs (docs/performance.md, node_bench --depth).
     Param('input_depth', 100, 'input queue depth', (1, 1000)),
-    Param('output_depth', 100, 'output queue depth (reliable, keep last)', (1, 1000)),
+    # 1000: a second of a 1 kHz output kept for a reliable reader that falls behind (a
+    # recorder whose process stalls 150 ms lost ~50 cycles a topic with 100, none with
+    # 1000: bench/recorder_stall_bench.py).
+    Param('output_depth', 1000, 'output queue depth (reliable, keep last)', (1, 10000)),
     Param('input_deadline_s', 0.1, 'a stream silent for longer marks its handle stale [s]',
           (0.005, 60.0), True),
     Param('singularity_index', 'translational', 'index watched for near_singular: '
