@@ -188,9 +188,11 @@ def test_fast_dds_parses_the_package_profile(tmp_path):
     ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
     writer = ET.parse(path).getroot().find('p:publisher', ns)
     assert writer.get('is_default_profile') == 'true'
-    nack = writer.find('p:times/p:nackSupressionDuration', ns)
-    assert (int(nack.find('p:sec', ns).text), int(nack.find('p:nanosec', ns).text)) == \
-        (0, 10_000_000)
+    for element, ns_value in (('nackSupressionDuration', 10_000_000),
+                              ('heartbeatPeriod', 50_000_000)):
+        duration = writer.find(f'p:times/p:{element}', ns)
+        assert (int(duration.find('p:sec', ns).text),
+                int(duration.find('p:nanosec', ns).text)) == (0, ns_value), element
     out = _writer_with_profile(path, tmp_path)
     assert 'created' in out and 'XMLPARSER' not in out, out
     # The check can fail: the same profile with a misspelt element is refused by Fast DDS.

@@ -66,7 +66,8 @@ PARAMETERS: Tuple[Param, ...] = (
     Param('input_depth', 100, 'input queue depth', (1, 1000)),
     # 1000: a second of a 1 kHz output kept for a reliable reader that falls behind (a
     # recorder whose process stalls 150 ms lost ~50 cycles a topic with 100, none with
-    # 1000: bench/recorder_stall_bench.py).
+    # 1000: bench/recorder_stall_bench.py). The package's Fast DDS profile's 50-ms heartbeat
+    # keeps the writer's lists of unacknowledged samples short at this depth.
     Param('output_depth', 1000, 'output queue depth (reliable, keep last)', (1, 10000)),
     Param('input_deadline_s', 0.1, 'a stream silent for longer marks its handle stale [s]',
           (0.005, 60.0), True),
