@@ -115,6 +115,55 @@ def test_truncated_or_foreign_payloads_raise_value_error(cut):
         decode_joint_state(b'\x07\x07' + raw[2:])
 
 
+@pytest.mark.parametrize('string, at, byte, rclpy_reads', [
+    ('frame_id', 4, b'X', 'baseX'), ('name', 6, b'X', 'theta3X'),     # the NUL replaced
+    ('frame_id', 1, b'\0', 'b'), ('name', 1, b'\0', 't')])            # an early NUL
+def test_a_damaged_string_is_malformed(string, at, byte, rclpy_reads):
+    # rclpy's deserializer reads such strings leniently (the values above); the reader
+    # refuses the payload instead of guessing.
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    raw, _ = payload(7, ['theta1', 'theta2', 'theta3'], [0.1, 0.2, 0.3], 'base')
+    end = raw.index(b'base\0' if string == 'frame_id' else b'theta3\0') + at
+    damaged = raw[:end] + byte + raw[end + 1:]
+    want = deserialize_message(damaged, JointState)
+    assert (want.header.frame_id if string == 'frame_id' else want.name[2]) == rclpy_reads
+    reader = JointStateReader()
+    reader.read(raw)                       # the layout is kept: the damaged one is not it
+    with pytest.raises(ValueError, match='not a NUL-terminated string'):
+        reader.read(damaged)
+    with pytest.raises(ValueError, match='not a NUL-terminated string'):
+        decode_joint_state(damaged)
+
+
+def test_damaged_payloads_are_refused_or_read_as_rclpy_reads_them(rng):
+    # 3,000 copies of a payload with 1-3 random bytes replaced, through one reader (so
+    # through its kept layout and through full decodes): whenever the reader returns
+    # values, rclpy's deserializer accepts the payload and gives the same ones, bit for bit.
+    import struct
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    raw, _ = payload(1_797_000_000_123_456_789, ['theta1', 'theta2', 'theta3'],
+                     [0.1, 0.2, 0.3], 'base', velocity=[1.0, 2.0, 3.0])
+    reader = JointStateReader()
+    read = 0
+    for _ in range(3000):
+        damaged = bytearray(raw)
+        for at in rng.integers(len(raw), size=rng.integers(1, 4)):
+            damaged[at] = rng.integers(256)
+        try:
+            got = reader.read(bytes(damaged))
+        except ValueError:
+            continue
+        read += 1
+        msg = deserialize_message(bytes(damaged), JointState)
+        floats = [struct.pack(f'{len(v)}d', *v)
+                  for v in (got[3], got[4], got[5], msg.position, msg.velocity, msg.effort)]
+        assert got[:3] == (msg.header.stamp.sec, msg.header.stamp.nanosec, tuple(msg.name))
+        assert floats[:3] == floats[3:]
+    assert read > 500          # most damage falls on the values, which are read as they are
+
+
 def test_decoder_agrees_with_the_message_on_every_field(rng):
     names = ['j%d' % k for k in range(5)]
     raw, msg = payload(12_345, names, rng.normal(size=5).tolist(), 'frame_x', velocity=[0.5])

@@ -29,6 +29,17 @@ class TooManyNames(ValueError):
     """A JointState that declares more joint names than the reader accepts."""
 
 
+def _cdr_string(buf, start, length, what):
+    """Return the CDR string of ``length`` bytes (its NUL included) at ``start``."""
+    # A CDR string is its characters, then the NUL its length counts, and no NUL before.
+    # rclpy reads a damaged one leniently (the byte that replaced the NUL kept as a
+    # character, the characters after an early NUL dropped): refused here, not guessed at.
+    raw = bytes(buf[start:start + length])
+    if raw[-1] != 0 or 0 in raw[:-1]:
+        raise ValueError(f'{what} is not a NUL-terminated string')
+    return raw[:-1].decode('utf-8')
+
+
 def decode_joint_state(buf, max_names=None):
     """
     Decode one JointState CDR payload into a dict; ValueError if it is malformed.
@@ -49,7 +60,7 @@ def decode_joint_state(buf, max_names=None):
         n = struct.unpack_from(e + 'I', buf, 12)[0]
         if 16 + n > len(buf):
             raise ValueError('frame_id runs past the end')
-        frame_id = bytes(buf[16:16 + n - 1]).decode('utf-8') if n else ''
+        frame_id = _cdr_string(buf, 16, n, 'frame_id') if n else ''
         content.append((12, 16 + n))
         o = _align(16 + n, 4)
         count = struct.unpack_from(e + 'I', buf, o)[0]
@@ -65,7 +76,7 @@ def decode_joint_state(buf, max_names=None):
             k = struct.unpack_from(e + 'I', buf, o)[0]
             if o + 4 + k > len(buf) or k == 0:
                 raise ValueError('joint name runs past the end')
-            names.append(bytes(buf[o + 4:o + 3 + k]).decode('utf-8'))
+            names.append(_cdr_string(buf, o + 4, k, 'joint name'))
             content.append((o, o + 4 + k))
             o += 4 + k
         arrays, offsets = [], []
