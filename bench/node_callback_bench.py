@@ -25,19 +25,19 @@ import numpy as np
 import rclpy
 from rclpy.serialization import serialize_message
 
-from sinaflex_master_kinematics.ros import conversions
+from sinaflex_master_kinematics.ros import conversions, spinning
 from sinaflex_master_kinematics.sim.trajectory import driver_readings
 from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS
 from sinaflex_master_kinematics.ros.kinematics_node import KinematicsNode
 
 
-def payloads(geometry, n_ticks, rate_hz=1000.0):
+def payloads(geometry, n_ticks, handles, rate_hz=1000.0):
     """Return the wire order of n_ticks simulator ticks: (handle, stream, CDR bytes)."""
     out = []
     t0 = time.time_ns()
     for k in range(n_ticks):
         stamp = t0 + int(k * 1e9 / rate_hz)
-        for h in ('left', 'right'):
+        for h in handles:
             motor, enc = driver_readings(geometry, h, k / rate_hz)
             out.append((h, 'motor', serialize_message(
                 conversions.make_joint_state(stamp, MOTOR_JOINTS, motor))))
@@ -57,11 +57,15 @@ def main():
     ap.add_argument('--profile', action='store_true', help='print a cProfile of one pass')
     ap.add_argument('--thrash-mib', type=float, nargs='*', default=[], metavar='M',
                     help='then time passes with M MiB written between two messages')
+    ap.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
+                    help="a node parameter (as after --ros-args -p), e.g. output_depth:=100")
     args = ap.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    rclpy.init()
+    spinning.use_package_dds_profile()          # as the node's console script does
+    rclpy.init(args=['node_callback_bench', '--ros-args']
+               + [a for p in args.param for a in ('-p', p)])
     node = KinematicsNode()
-    msgs = payloads(node.geometry, args.ticks)
+    msgs = payloads(node.geometry, args.ticks, list(node.channels))
     call = node._on_joint_state
     channels = node.channels
     work = [(channels[h], s, b) for h, s, b in msgs]

@@ -27,6 +27,9 @@ from sinaflex_master_kinematics.core.kinematics import (HandleModel, as_joint_ar
 
 JACOBIAN_POINTS = ('rcm', 'ee')
 
+# A float or a numpy float64 (a subclass): what numba reads as a float64.
+_is_float = float.__instancecheck__
+
 # Status of one configuration (the kernels return it; evaluate raises for the bad ones).
 OK, NON_FINITE_JOINTS, NON_FINITE_RESULT = 0, 1, 2
 
@@ -143,25 +146,26 @@ def state_into(k, q, index_ee, length, want_ee, R, p_rcm, p_ee, j_rcm, j_ee, j_i
 
 # Layout of the buffer of one configuration (see _evaluate_one): the EE position and the
 # quaternion adjacent, as PoseStamped orders them.
-_R, _P_RCM, _P_EE, _QUAT, _J_RCM, _J_EE, _J_IDX, _VALUES, _END = \
-    0, 9, 12, 15, 19, 55, 91, 127, 136
+_R, _P_RCM, _P_EE, _QUAT, _J_RCM, _J_EE, _J_IDX, _END = 0, 9, 12, 15, 19, 55, 91, 127
 
 
 @formula
 def _evaluate_one(k, q, index_ee, length, want_ee, buf):
-    """One configuration into ``buf`` (layout above); returns OK or what was not finite."""
+    """
+    One configuration into ``buf`` (layout above).
+
+    Returns (status: OK or what was not finite, the 7 index values, within limits,
+    interference free) as one tuple: Python unpacks it faster than it reads a buffer.
+    """
     for v in q:
         if not math.isfinite(v):
-            return NON_FINITE_JOINTS
+            return NON_FINITE_JOINTS, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), False, False
     R = buf[_R:_P_RCM].reshape((3, 3))
     j_rcm = buf[_J_RCM:_J_EE].reshape((6, 6))
     j_ee = buf[_J_EE:_J_IDX].reshape((6, 6))
-    j_idx = buf[_J_IDX:_VALUES].reshape((6, 6))
+    j_idx = buf[_J_IDX:_END].reshape((6, 6))
     values, within, free = state_into(k, q, index_ee, length, want_ee, R, buf[_P_RCM:_P_EE],
                                       buf[_P_EE:_J_RCM], j_rcm, j_ee, j_idx)
-    for f in range(7):
-        buf[_VALUES + f] = values[f]
-    buf[_VALUES + 7], buf[_VALUES + 8] = within, free
     quat = quaternion_of_rotation((buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6],
                                    buf[7], buf[8]))
     for m in range(4):
@@ -173,7 +177,7 @@ def _evaluate_one(k, q, index_ee, length, want_ee, buf):
     stop = _J_IDX if want_ee or index_ee else _J_EE
     for m in range(stop):
         total += buf[m]
-    return OK if math.isfinite(total) else NON_FINITE_RESULT
+    return (OK if math.isfinite(total) else NON_FINITE_RESULT), values, within, free
 
 
 @batch
@@ -192,20 +196,6 @@ def _evaluate_rows(k, q, index_ee, length, want_ee, keep, R, p_rcm, p_ee, j_rcm,
             for f in range(7):
                 values[f, i] = v[f]
             flags[0, i], flags[1, i] = within, free
-
-
-def _evaluate_configuration(model, q, index_ee, length, ee_jacobian, index_point):
-    buf = np.empty(_END)
-    status = _evaluate_one(model.constants, q, index_ee, length, ee_jacobian, buf)
-    if status != OK:
-        if status == NON_FINITE_JOINTS:
-            as_joint_array(q)           # raises, naming the value
-        raise ValueError('kinematics gave a non-finite pose or Jacobian')
-    v = buf[_VALUES:_END].tolist()
-    return HandleState.of_buffer(model.name, q, buf, ee_jacobian or index_ee,
-                                 DexterityIndices(v[0], v[1], v[2], v[3], v[4], v[5], v[6],
-                                                  length),
-                                 index_point, v[7] != 0.0, v[8] != 0.0)
 
 
 def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
@@ -230,11 +220,29 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     if characteristic_length_m != 1.0:
         length = check_characteristic_length(characteristic_length_m)
     index_ee = index_point == 'ee'
-    if q.__class__ is not np.ndarray or q.dtype != np.float64 or not q.flags.c_contiguous:
-        q = np.ascontiguousarray(q, dtype=float)
-    if q.shape == (6,):
-        # The 1 kHz path: one compiled call, then views of its one buffer.
-        return _evaluate_configuration(model, q, index_ee, length, ee_jacobian, index_point)
+    if not (q.__class__ is tuple and len(q) == 6 and all(map(_is_float, q))):
+        # (A tuple of six floats, as the node's pairer gives, is read by the compiled call
+        # as it is.)
+        if q.__class__ is not np.ndarray or q.dtype != np.float64 or \
+                not q.flags.c_contiguous:
+            q = np.ascontiguousarray(q, dtype=float)
+        if q.shape != (6,):
+            return _evaluate_batch(model, q, index_ee, length, keep_jacobians, ee_jacobian,
+                                   chunk, progress, index_point)
+    # One configuration, the node's 1 kHz path: one compiled call, then views of its buffer.
+    buf = np.empty(_END)
+    status, v, within, free = _evaluate_one(model.constants, q, index_ee, length, ee_jacobian,
+                                            buf)
+    if status != OK:
+        if status == NON_FINITE_JOINTS:
+            as_joint_array(q)           # raises, naming the value
+        raise ValueError('kinematics gave a non-finite pose or Jacobian')
+    return HandleState.of_buffer(model.name, q, buf, ee_jacobian or index_ee,
+                                 DexterityIndices(*v, length), index_point, within, free)
+
+
+def _evaluate_batch(model, q, index_ee, length, keep_jacobians, ee_jacobian, chunk, progress,
+                    index_point):
     q = as_joint_array(q)
     if q.ndim != 2:
         q = q.reshape(-1, 6)
@@ -277,7 +285,10 @@ def compile_core(geometry=None) -> None:
     model = HandleModel.from_geometry(geometry, geometry.handles[0])
     from sinaflex_master_kinematics.core.compiled import PARALLEL_MIN
     q = np.full((PARALLEL_MIN, 6), 0.3)
-    # One configuration, a short batch (the serial loops) and a long one (the prange loops).
+    # One configuration (a tuple, as the node's pairer gives, and an array), a short batch
+    # (the serial loops) and a long one (the prange loops).
+    for ee in (False, True):
+        evaluate(model, tuple(q[0].tolist()), ee_jacobian=ee)
     for one_or_batch in (q[0], q[:2], q):
         evaluate(model, one_or_batch)
         evaluate(model, one_or_batch, keep_jacobians=False, index_point='ee')

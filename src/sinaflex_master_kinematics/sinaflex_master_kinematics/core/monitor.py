@@ -20,7 +20,7 @@ what the live node would have published:
 from collections import Counter
 from functools import partial
 import math
-from typing import Dict, Mapping, NamedTuple, Optional, Sequence, Tuple
+from typing import Callable, Dict, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -107,6 +107,8 @@ class _Plan(NamedTuple):
     where: Tuple[int, ...]       # index in the message of each expected joint
     wire: Tuple[str, ...]        # the names the driver uses for them
     notes: Tuple[str, ...]
+    terms: Tuple[Tuple[float, float, int], ...]    # (scale, offset, where) of each joint
+    effort_terms: Tuple[Tuple[float, int], ...]     # (effort scale, where) of each joint
 
 
 class SampleValidator:
@@ -138,12 +140,22 @@ class SampleValidator:
         self.cache_bytes = cache_bytes
         self._plans: Dict[tuple, object] = {}
         self._cached_bytes = 0
+        # The last name list and its plan: a driver sends the same list every time, and the
+        # node's reader then passes the very same tuple (no hashing of the names).
+        self._last_names, self._last_plan = None, None
 
     def plan(self, names: tuple):
         """Return where each expected joint sits in ``names`` (a _Plan), or a Rejection."""
+        if names is self._last_names:
+            return self._last_plan
         plan = self._plans.get(names)
-        if plan is not None:
-            return plan
+        if plan is None:
+            plan = self._new_plan(names)
+        self._last_names, self._last_plan = names, plan
+        return plan
+
+    def _new_plan(self, names: tuple):
+        plan = None
         index = {}
         for i, n in enumerate(names):
             if n in index:
@@ -156,8 +168,10 @@ class SampleValidator:
                 plan = Rejection(MISSING_JOINT, f'missing joint(s) {", ".join(missing)}')
             else:
                 extra = self.note_unknown and len(index) > len(self.wire)
-                plan = _Plan(tuple(index[w] for w in self.wire), self.wire,
-                             (UNKNOWN_JOINT,) if extra else ())
+                where = tuple(index[w] for w in self.wire)
+                plan = _Plan(where, self.wire, (UNKNOWN_JOINT,) if extra else (),
+                             tuple(zip(self._scales, self._offsets, where)),
+                             tuple(zip(self._effort_scales, where)))
         size = 64 + sum(len(n) + 56 for n in names)
         if self._cached_bytes + size <= self.cache_bytes:
             self._plans[names] = plan
@@ -173,31 +187,32 @@ class SampleValidator:
         value and of the joint value after the transmission, which can overflow).
         Velocities and efforts are taken when the driver sent one per name.
         """
-        n = len(names)
-        if n > self.max_joints or len(positions) > self.max_joints:
-            return Rejection(TOO_MANY_JOINTS, f'{max(n, len(positions))} joints (more than '
-                                              f'{self.max_joints})')
-        if n != len(positions):
-            return Rejection(LENGTH_MISMATCH, f'{n} names but {len(positions)} positions')
-        bad = check_stamp(sec, nanosec)
-        if bad is not None:
-            return bad
+        n, m = len(names), len(positions)
+        if n != m or n > self.max_joints:
+            if n > self.max_joints or m > self.max_joints:
+                return Rejection(TOO_MANY_JOINTS, f'{max(n, m)} joints (more than '
+                                                  f'{self.max_joints})')
+            return Rejection(LENGTH_MISMATCH, f'{n} names but {m} positions')
+        if not (0 < sec <= SEC_MAX and 0 <= nanosec < NS_PER_S):   # a usual stamp, at a glance
+            bad = check_stamp(sec, nanosec)                         # else the rule, and why
+            if bad is not None:
+                return bad
         plan = self.plan(names if type(names) is tuple else tuple(names))
         if type(plan) is Rejection:
             return plan
-        where, scales = plan.where, self._scales
-        joints = tuple([k * (positions[i] - o) for k, o, i in zip(scales, self._offsets, where)])
+        # The same float operations as check_block's.
+        joints = tuple([k * (positions[i] - o) for k, o, i in plan.terms])
         if not all(map(math.isfinite, joints)):
             k = [math.isfinite(v) for v in joints].index(False)
-            return Rejection(NON_FINITE, f'{plan.wire[k]} = {positions[where[k]]!r} (joint '
-                                         f'value {joints[k]!r})')
+            return Rejection(NON_FINITE, f'{plan.wire[k]} = {positions[plan.where[k]]!r} '
+                                         f'(joint value {joints[k]!r})')
         rates = torques = ()
         if velocities and len(velocities) == n:
-            rates = tuple([k * velocities[i] for k, i in zip(scales, where)])
+            rates = tuple([k * velocities[i] for k, _, i in plan.terms])
             if not all(map(math.isfinite, rates)):
                 rates = ()
         if efforts and len(efforts) == n:
-            torques = tuple([k * efforts[i] for k, i in zip(self._effort_scales, where)])
+            torques = tuple([k * efforts[i] for k, i in plan.effort_terms])
             if not all(map(math.isfinite, torques)):
                 torques = ()
         return new_stream_sample((self.stream, stamp_ns(sec, nanosec), joints, plan.notes,
@@ -245,8 +260,16 @@ class SampleValidator:
 
 def within_limits(geometry: ConsoleGeometry, arm_within_limits, gripper_rad):
     """Return the arm's limit check combined with the gripper's (floats or arrays alike)."""
+    return limits_check(geometry)(arm_within_limits, gripper_rad)
+
+
+def limits_check(geometry: ConsoleGeometry) -> Callable:
+    """Return :func:`within_limits` of one geometry: (arm_within_limits, gripper_rad)."""
     lo, hi = geometry.joint_limits_rad['gripper']
-    return arm_within_limits & (lo <= gripper_rad) & (gripper_rad <= hi)
+
+    def check(arm_within_limits, gripper_rad):
+        return arm_within_limits & (lo <= gripper_rad) & (gripper_rad <= hi)
+    return check
 
 
 # The singularity index a node may watch -> its field in the core's DexterityIndices.

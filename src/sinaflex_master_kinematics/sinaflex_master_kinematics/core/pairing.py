@@ -105,6 +105,7 @@ class HandlePairer:
         # The streams whose arrival triggers a computation under the latest-pairs policies.
         self._triggers = {'on_any': STREAMS, 'on_motor': ('motor',), 'cycle': (),
                           'on_encoder': ('encoder',), 'timer': ()}[self.policy]
+        self._cycle = self.policy == 'cycle'
 
     def offer(self, sample: StreamSample, now_ns: int = 0):
         """Store a sample of its stream; maybe pair (see the class doc)."""
@@ -115,20 +116,20 @@ class HandlePairer:
                 return Rejection(STAMP_BACKWARDS,
                                  f'{stream} stamp {sample.stamp_ns} ns is not after '
                                  f'the previous {previous.stamp_ns} ns')
-            latest['motor'] = latest['encoder'] = None
+            latest['motor'] = latest['encoder'] = previous = None
             self.pending = None
             self.last_paired_stamp_ns = 0
             self.resets += 1
-        if self.policy == 'cycle':
-            return self._offer_cycle(sample, now_ns)
         latest[stream] = sample
+        if self._cycle:
+            return self._offer_cycle(sample, previous, now_ns)
         if stream not in self._triggers:
             return None
         return self.pair(stream)
 
-    def _offer_cycle(self, sample, now_ns):
-        waiting, before = self.pending, self.latest[sample.stream]
-        self.latest[sample.stream] = sample
+    def _offer_cycle(self, sample, before, now_ns):
+        # before: this stream's sample before this one (None after a reset).
+        waiting = self.pending
         if waiting is not None and waiting.stream != sample.stream and \
                 abs(sample.stamp_ns - waiting.stamp_ns) <= self.max_skew_ns:
             self.pending = None

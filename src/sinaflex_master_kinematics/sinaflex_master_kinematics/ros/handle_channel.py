@@ -29,7 +29,8 @@ from sinaflex_master_kinematics.core.kinematics import link_points
 from sinaflex_master_kinematics.core.monitor import (NOTE_REASONS, REJECTION_REASONS,
                                                      HandleHealth, SampleValidator,
                                                      SingularityHysteresis, classify_health)
-from sinaflex_master_kinematics.core.pairing import HandlePairer
+from sinaflex_master_kinematics.core.monitor import Rejection
+from sinaflex_master_kinematics.core.pairing import HandlePairer, PairedSample
 from sinaflex_master_kinematics.core.urdf import urdf_joint_positions
 from sinaflex_master_kinematics.ros import conversions
 from sinaflex_master_kinematics.wire import encoders
@@ -68,6 +69,7 @@ class HandleChannel:
                                                 p['singularity_enter_threshold'],
                                                 p['singularity_leave_threshold'])
         one_topic = p['input_topics'] == 'joint_states'
+        self.limits = monitor.limits_check(model.geometry)
         self.validators = {s: SampleValidator(model.geometry, s, joint_names,
                                               note_unknown=not one_topic)
                            for s in ('motor', 'encoder')}
@@ -81,7 +83,8 @@ class HandleChannel:
         self.latency_ns = deque(maxlen=20000)     # input stamp -> publish [ns], this window
         # Before the first sample the channel's creation counts as the last input.
         self.started_ns, self.window_started = time.monotonic_ns(), time.monotonic()
-        frame = p['base_frame']
+        self.frame = frame = p['base_frame']
+        self.characteristic_length_m = p['characteristic_length_m']
         self.pose = encoders.PoseStampedEncoder(frame)
         self.twist = encoders.TwistStampedEncoder(frame)
         self.jacobian = encoders.JacobianEncoder()
@@ -91,10 +94,11 @@ class HandleChannel:
         self.gripper = encoders.JointStateEncoder([f'{name}_gripper'], frame)
         self.publishers, self.raw = {}, {}
         self.set_listening({k: False for k in OUTPUTS})
-        lo, hi = model.geometry.limits_array()      # warm up before the first sample
+        # Warm up before the first sample, with a tuple of floats as the pairer gives.
+        lo, hi = model.geometry.limits_array()
         for ee in (False, True):
-            evaluate(model, 0.5 * (np.array(lo) + np.array(hi)), ee_jacobian=ee,
-                     characteristic_length_m=p['characteristic_length_m'])
+            evaluate(model, tuple((0.5 * (np.array(lo) + np.array(hi))).tolist()),
+                     ee_jacobian=ee, characteristic_length_m=p['characteristic_length_m'])
 
     def reject(self, source, rejection):
         """Count a rejection and log it (throttled per handle and reason)."""
@@ -103,39 +107,95 @@ class HandleChannel:
             f'{self.name} {source}: rejected ({rejection.reason}, '
             f'{self.rejected[rejection.reason]} so far): {rejection.detail}'))
 
-    def offer(self, stream, sample, now_ns):
-        """Count a valid sample's notes and give it to the pairer; return its result."""
-        for note in sample.notes:
-            self.noted[note] += 1
-        resets = self.pairer.resets
-        result = self.pairer.offer(sample, now_ns)
-        if self.pairer.resets != resets:
-            self.noted[monitor.STAMP_RESET] += 1
-            self.log((self.name, monitor.STAMP_RESET), 'warn', lambda: (
-                f'{self.name} {stream}: stamp jumped back by more than '
-                f'{self.pairer.reset_after_ns / 1e9} s: pairing restarted'))
-        return result
+    # --- per sample (the 1 kHz path). The log calls sit in small methods of their own: a
+    # lambda in a method makes Python create a cell per captured variable on every call.
+    def take(self, stream, values, now_ns):
+        """
+        Validate one input and pair it; return the PairedSample to compute now, or None.
 
-    def judge(self, paired, state) -> bool:
-        """Apply the limits (gripper included) and the hysteresis; return within_limits."""
-        within = bool(monitor.within_limits(self.geometry, state.within_limits,
-                                            paired.gripper_rad))
+        The rules are core.monitor's and core.pairing's. ``values``: (sec, nanosec, names,
+        positions, velocities, efforts) as the wire reader gives them; ``now_ns``: the
+        monotonic clock (the cycle policy's timeout). Rejections and notes are counted and
+        logged here.
+        """
+        sample = self.validators[stream].check(*values)
+        if type(sample) is Rejection:
+            self.reject(stream, sample)
+            return None
+        if sample.notes:
+            for note in sample.notes:
+                self.noted[note] += 1
+        pairer = self.pairer
+        resets = pairer.resets
+        result = pairer.offer(sample, now_ns)
+        if pairer.resets != resets:
+            self._note_reset(stream)
+        return self._paired(stream, result)
+
+    def tick(self, source, now_ns):
+        """Return what the pairer's timer gives (source 'timer' or 'timeout'), as take."""
+        pairer = self.pairer
+        return self._paired(source, pairer.pair() if source == 'timer' else
+                            pairer.expire(now_ns))
+
+    def _paired(self, source, result):
+        if result is None or type(result) is PairedSample:
+            return result
+        self.reject(source, result)
+        return None
+
+    def compute_and_publish(self, paired):
+        """Compute one paired sample (core.evaluation), judge it and publish its outputs."""
+        # evaluate checks the poses and Jacobians; the published indices are checked here.
+        try:
+            state = evaluate(self.model, paired.q,
+                             ee_jacobian=self._ee_read or (self.listening['cv'] and
+                                                           bool(paired.qd)),
+                             characteristic_length_m=self.characteristic_length_m)
+            idx = state.indices
+            if not math.isfinite(idx.manipulability + idx.sigma_min
+                                 + idx.rotational_inverse_condition
+                                 + idx.translational_inverse_condition):
+                raise ValueError('a dexterity index is not finite')
+        except ValueError as exc:
+            self.reject('output', Rejection(monitor.NON_FINITE_OUTPUT,
+                                            f'{exc}; not published'))
+            return
+        # The limits (gripper included) and the hysteresis (core.monitor).
+        within = bool(self.limits(state.within_limits, paired.gripper_rad))
         if not within:
-            self.noted[monitor.OUT_OF_LIMITS] += 1
-            self.log((self.name, monitor.OUT_OF_LIMITS), 'warn', lambda: (
-                f'{self.name}: joints outside their limits (q = '
-                f'{[round(x, 4) for x in paired.q]}, gripper {paired.gripper_rad:.4f}); '
-                f'published with within_limits = false'))
+            self._note_out_of_limits(paired)
         self.last_out_of_limits = not within
         hy = self.hysteresis
-        value = hy.value(state.indices)
+        value = hy.value(idx)
         change = hy.update(value)
-        # The hysteresis keeps a real handle from flapping; fuzzed input need not: throttled.
         if change:
-            self.log((self.name, change), 'warn', lambda: (
-                f'{self.name}: {change} the near-singular region ({hy.index} {value:.3f}; '
-                f'enter < {hy.enter}, leave > {hy.leave})'))
-        return within
+            self._note_singularity(change, value)
+        self.publish(paired, state, within)
+        self.health.published += 1
+        self.last_skew_ns, self.last_state = paired.skew_ns, state
+        self.last_stamp_ns = t = paired.stamp_ns
+        self.latency_ns.append(time.time_ns() - t)
+
+    def _note_reset(self, stream):
+        self.noted[monitor.STAMP_RESET] += 1
+        self.log((self.name, monitor.STAMP_RESET), 'warn', lambda: (
+            f'{self.name} {stream}: stamp jumped back by more than '
+            f'{self.pairer.reset_after_ns / 1e9} s: pairing restarted'))
+
+    def _note_out_of_limits(self, paired):
+        self.noted[monitor.OUT_OF_LIMITS] += 1
+        self.log((self.name, monitor.OUT_OF_LIMITS), 'warn', lambda: (
+            f'{self.name}: joints outside their limits (q = '
+            f'{[round(x, 4) for x in paired.q]}, gripper {paired.gripper_rad:.4f}); '
+            f'published with within_limits = false'))
+
+    def _note_singularity(self, change, value):
+        # The hysteresis keeps a real handle from flapping; fuzzed input need not: throttled.
+        hy = self.hysteresis
+        self.log((self.name, change), 'warn', lambda: (
+            f'{self.name}: {change} the near-singular region ({hy.index} {value:.3f}; '
+            f'enter < {hy.enter}, leave > {hy.leave})'))
 
     def apply_parameters(self, p):
         """Take the new values of the parameters that may change while running."""
@@ -161,12 +221,11 @@ class HandleChannel:
         """Take which outputs (keys of OUTPUTS) have subscribers."""
         self.listening = L = dict(listening)
         self._ee_read = L['kinematics'] or L['spatial_jacobian'] or L['body_jacobian']
+        # Whether an output other than H/dexterity is read (a viewer of the dexterity alone
+        # then skips the other nine tests per sample).
+        self._beyond_dexterity = any(v for k, v in L.items() if k != 'dexterity')
 
-    def wants_ee_jacobian(self, paired) -> bool:
-        """Return whether an output of this sample needs the EE Jacobian."""
-        return self._ee_read or (self.listening['cv'] and bool(paired.qd))
-
-    def publish(self, paired, state, within, frame):
+    def publish(self, paired, state, within):
         """Publish every listened-to output of one computed sample."""
         L, R, t = self.listening, self.raw, paired.stamp_ns
         near, idx = self.hysteresis.near_singular, state.indices
@@ -174,6 +233,8 @@ class HandleChannel:
             R['dexterity'](self.dexterity.encode(
                 t, idx.manipulability, idx.translational_inverse_condition,
                 idx.rotational_inverse_condition, idx.sigma_min, near, within))
+        if not self._beyond_dexterity:
+            return
         if L['cp']:
             R['cp'](self.pose.encode(t, state.pose_base_ee))
         if L['rcm_cp']:
@@ -191,7 +252,7 @@ class HandleChannel:
         if L['rcm_jacobian']:
             R['rcm_jacobian'](self.jacobian.encode(state.jacobian_rcm_base))
         if L['kinematics']:
-            header = conversions.make_header(t, frame)
+            header = conversions.make_header(t, self.frame)
             kin = conversions.handle_kinematics(header, self.name, state, paired.gripper_rad,
                                                 near)
             kin.within_limits = within

@@ -8,7 +8,6 @@ or messages (conversions). Parameters: ros/node_parameters.py; topics: docs/node
 usage: kinematics_node [--ros-args -p name:=value ...]
 """
 
-import math
 import os
 import sys
 import time
@@ -23,11 +22,9 @@ from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
 
 from sinaflex_master_kinematics.core import monitor
-from sinaflex_master_kinematics.core.evaluation import evaluate
 from sinaflex_master_kinematics.core.geometry import GeometryError, load_geometry
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 from sinaflex_master_kinematics.core.monitor import Rejection
-from sinaflex_master_kinematics.core.pairing import PairedSample
 from sinaflex_master_kinematics.core.urdf import console_urdf
 from sinaflex_master_kinematics.ros import node_parameters
 from sinaflex_master_kinematics.ros.handle_channel import (OUTPUTS, HandleChannel,
@@ -131,13 +128,15 @@ class KinematicsNode(Node):
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_joint_state(self, ch, stream, payload):
+        now = self._received(ch, stream)
         try:
             values = ch.readers[stream].read(payload)
         except ValueError as exc:
-            self._received(ch, stream)
             ch.reject(stream, _read_error(exc))
             return
-        self._take(ch, stream, values)
+        paired = ch.take(stream, values, now)
+        if paired is not None:
+            ch.compute_and_publish(paired)
 
     def _on_all_joints(self, payload):
         try:
@@ -159,45 +158,16 @@ class KinematicsNode(Node):
         return now
 
     def _take(self, ch, stream, values):
-        now = self._received(ch, stream)
-        sample = ch.validators[stream].check(*values)
-        if type(sample) is Rejection:
-            ch.reject(stream, sample)
-        else:
-            self._handle_pair_result(ch, stream, ch.offer(stream, sample, now))
+        paired = ch.take(stream, values, self._received(ch, stream))
+        if paired is not None:
+            ch.compute_and_publish(paired)
 
     def _on_tick(self, source):
         now = time.monotonic_ns()
         for ch in self.channels.values():
-            result = ch.pairer.pair() if source == 'timer' else ch.pairer.expire(now)
-            self._handle_pair_result(ch, source, result)
-
-    def _handle_pair_result(self, ch, source, result):
-        if type(result) is PairedSample:
-            ch.last_skew_ns = result.skew_ns
-            self._compute_and_publish(ch, result)
-        elif result is not None:
-            ch.reject(source, result)
-
-    # --- outputs --------------------------------------------------------------------------
-    def _compute_and_publish(self, ch, paired: PairedSample):
-        # evaluate checks the poses and Jacobians; the published indices are checked here.
-        try:
-            state = evaluate(ch.model, paired.q, ee_jacobian=ch.wants_ee_jacobian(paired),
-                             characteristic_length_m=self.p['characteristic_length_m'])
-            idx = state.indices
-            if not math.isfinite(idx.manipulability + idx.sigma_min
-                                 + idx.rotational_inverse_condition
-                                 + idx.translational_inverse_condition):
-                raise ValueError('a dexterity index is not finite')
-        except ValueError as exc:
-            ch.reject('output', Rejection(monitor.NON_FINITE_OUTPUT, f'{exc}; not published'))
-            return
-        within = ch.judge(paired, state)
-        ch.publish(paired, state, within, self.p['base_frame'])
-        ch.health.published += 1
-        ch.last_state, ch.last_stamp_ns = state, paired.stamp_ns
-        ch.latency_ns.append(time.time_ns() - paired.stamp_ns)
+            paired = ch.tick(source, now)
+            if paired is not None:
+                ch.compute_and_publish(paired)
 
     def _publish_urdf_joints(self):
         if self.urdf_js_pub.get_subscription_count():       # built only when read
