@@ -32,6 +32,29 @@ def test_one_configuration_equals_its_row_of_the_batch(model, rng, point, length
         assert one.interference_free == batch.interference_free[i]
 
 
+@pytest.mark.parametrize('ee', [False, True])
+def test_a_tuple_of_floats_equals_the_array(model, rng, ee):
+    # The node passes the pairer's tuple of floats, which the compiled call reads as it is;
+    # any other tuple (ints, bools, numpy floats mixed in) goes through the array route.
+    for row in random_q(rng, 30):
+        ref = evaluate(model, row, ee_jacobian=ee)
+        as_floats = tuple(row.tolist())
+        mixed = (int(round(row[0])),) + tuple(np.float64(v) for v in row[1:])
+        for q in (as_floats, tuple(row), mixed):
+            one = evaluate(model, q, ee_jacobian=ee)
+            ref_q = ref if q is not mixed else evaluate(model, np.array(mixed, float),
+                                                        ee_jacobian=ee)
+            for name in ARRAYS if ee else ARRAYS[:-1]:
+                np.testing.assert_array_equal(getattr(one, name), getattr(ref_q, name))
+            assert one.indices == ref_q.indices
+            np.testing.assert_array_equal(np.asarray(one.q, float), np.asarray(q, float))
+        assert (evaluate(model, as_floats, ee_jacobian=ee).jacobian_ee_base is None) != ee
+    with pytest.raises(ValueError):
+        evaluate(model, (0.1, 0.2, float('nan'), 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError):
+        evaluate(model, ('a', 0.2, 0.3, 0.0, 0.0, 0.0))
+
+
 def test_pose_is_the_position_and_the_quaternion_of_the_rotation(model, rng):
     from sinaflex_master_kinematics.core.kinematics import rotation_from_quaternion
     q = random_q(rng, 100)
