@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sinaflex_master_kinematics.core.dexterity import INDEX_FIELDS
-from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.evaluation import HandleData, evaluate, evaluate_into
 
 from kin_helpers import random_q
 
@@ -53,6 +53,38 @@ def test_a_tuple_of_floats_equals_the_array(model, rng, ee):
         evaluate(model, (0.1, 0.2, float('nan'), 0.0, 0.0, 0.0))
     with pytest.raises(ValueError):
         evaluate(model, ('a', 0.2, 0.3, 0.0, 0.0, 0.0))
+
+
+def test_evaluate_into_reuses_one_data_and_equals_evaluate(model, rng):
+    # The node's route: one HandleData per handle, overwritten every cycle.
+    data = HandleData(model)
+    views = None
+    for row in random_q(rng, 40):
+        for ee in (False, True):
+            v = evaluate_into(model, data, tuple(row.tolist()), ee)
+            ref = evaluate(model, row, ee_jacobian=ee)
+            assert v is data.values and data.indices == ref.indices
+            assert v == tuple(getattr(ref.indices, f) for f in INDEX_FIELDS)
+            for name in ARRAYS if ee else ARRAYS[:-1]:
+                np.testing.assert_array_equal(getattr(data, name), getattr(ref, name))
+            assert (data.jacobian_ee_base is None) != ee
+            assert data.within_limits == ref.within_limits
+            np.testing.assert_array_equal(data.q, row)
+            now = [getattr(data, a) for a in ARRAYS[:-1]]
+            if views is not None:       # the same arrays, overwritten: nothing allocated
+                assert all(a is b for a, b in zip(now, views))
+            views = now
+    with pytest.raises(ValueError, match='non-finite'):
+        evaluate_into(model, data, (0.1, float('nan'), 0.3, 0.0, 0.0, 0.0))
+    assert data.values is None
+    with pytest.raises(ValueError, match='one configuration'):
+        evaluate_into(model, data, np.zeros((2, 6)))
+    with pytest.raises(ValueError, match='index_point'):
+        HandleData(model, 'tip')
+    scaled = HandleData(model, 'ee', 0.05)
+    evaluate_into(model, scaled, random_q(rng, 1)[0])
+    assert scaled.indices == evaluate(model, np.asarray(scaled.q), index_point='ee',
+                                      characteristic_length_m=0.05).indices
 
 
 def test_pose_is_the_position_and_the_quaternion_of_the_rotation(model, rng):
@@ -101,7 +133,7 @@ def test_bad_joints_raise_value_error(model, bad):
 INTERPRETED = r'''
 import json, sys
 import numpy as np
-from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.evaluation import HandleData, evaluate, evaluate_into
 from sinaflex_master_kinematics.core.geometry import load_geometry
 from sinaflex_master_kinematics.core.kinematics import HandleModel
 q = np.array(json.loads(sys.argv[1]))

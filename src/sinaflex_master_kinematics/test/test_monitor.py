@@ -6,9 +6,11 @@ import math
 import numpy as np
 import pytest
 
+from sinaflex_master_kinematics.core.dexterity import INDEX_FIELDS
 from sinaflex_master_kinematics.core.geometry import load_geometry, validate_geometry
 from sinaflex_master_kinematics.core import monitor
-from sinaflex_master_kinematics.core.monitor import (ERROR, OK, WARN, HandleHealth, Rejection,
+from sinaflex_master_kinematics.core.monitor import (ERROR, OK, SINGULARITY_INDICES, WARN,
+                                                     HandleHealth, Rejection,
                                                      SampleValidator, SingularityHysteresis,
                                                      StreamSample, check_stamp,
                                                      classify_health, stamp_ns, within_limits)
@@ -116,6 +118,9 @@ def test_hysteresis_watches_the_configured_index():
         rotational_inverse_condition = 0.5
     assert SingularityHysteresis('manipulability').value(Idx) == 0.01
     assert SingularityHysteresis('translational').value(Idx) == 0.9
+    # position: where the node finds the index in the core's index values.
+    for index, field in SINGULARITY_INDICES.items():
+        assert INDEX_FIELDS[SingularityHysteresis(index).position] == field
 
 
 def test_health_returns_to_ok_once_rejections_stop():

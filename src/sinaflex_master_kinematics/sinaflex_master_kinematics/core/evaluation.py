@@ -9,7 +9,7 @@ over it, in chunks (a progress callback after each).
 """
 
 import math
-from typing import Callable, Optional
+from typing import Callable, Optional, Union
 
 from numba import get_num_threads, prange
 import numpy as np
@@ -36,88 +36,125 @@ OK, NON_FINITE_JOINTS, NON_FINITE_RESULT = 0, 1, 2
 
 class HandleState:
     """
-    Everything computed for one handle at one configuration or a batch (leading axis N).
+    Everything computed for one handle at a batch of configurations (leading axis N).
 
-    ``q`` (..., 6) [rad]; ``R_base_ee`` (..., 3, 3); ``p_base_rcm_m``, ``p_base_ee_m``
-    (..., 3) [m]; ``pose_base_ee`` (..., 7), the EE position then the quaternion of
-    ``R_base_ee``; ``jacobian_rcm_base`` (..., 6, 6), paper eq (8), None if not kept;
-    ``jacobian_ee_base`` (..., 6, 6), None if not kept; ``indices`` of the Jacobian at
-    ``index_point`` ('rcm', the paper's, or 'ee'); ``within_limits``, ``interference_free``
-    (...,) bool. The arrays of one configuration are views of the one buffer the compiled
-    call wrote, each made when read (the node's 1 kHz path reads few of them).
+    ``q`` (N, 6) [rad]; ``R_base_ee`` (N, 3, 3); ``p_base_rcm_m``, ``p_base_ee_m`` (N, 3)
+    [m]; ``pose_base_ee`` (N, 7), the EE position then the quaternion of ``R_base_ee``;
+    ``jacobian_rcm_base`` (N, 6, 6), paper eq (8), None if not kept; ``jacobian_ee_base``
+    (N, 6, 6), None if not kept; ``indices`` of the Jacobian at ``index_point`` ('rcm', the
+    paper's, or 'ee'); ``within_limits``, ``interference_free`` (N,) bool. One
+    configuration's results are a :class:`HandleData`, with the same attributes.
     """
 
-    __slots__ = ('handle', 'q', 'indices', 'index_point', 'within_limits',
-                 'interference_free', '_arrays', '_buffer')
+    __slots__ = ('handle', 'q', 'R_base_ee', 'p_base_rcm_m', 'p_base_ee_m',
+                 'jacobian_rcm_base', 'jacobian_ee_base', 'indices', 'index_point',
+                 'within_limits', 'interference_free')
 
     def __init__(self, handle, q, R_base_ee, p_base_rcm_m, p_base_ee_m, jacobian_rcm_base,
                  jacobian_ee_base, indices, index_point, within_limits, interference_free):
         self.handle, self.q, self.indices, self.index_point = handle, q, indices, index_point
+        self.R_base_ee, self.p_base_rcm_m, self.p_base_ee_m = R_base_ee, p_base_rcm_m, \
+            p_base_ee_m
+        self.jacobian_rcm_base, self.jacobian_ee_base = jacobian_rcm_base, jacobian_ee_base
         self.within_limits, self.interference_free = within_limits, interference_free
-        self._arrays = (R_base_ee, p_base_rcm_m, p_base_ee_m, jacobian_rcm_base,
-                        jacobian_ee_base)
-        self._buffer = None
-
-    @classmethod
-    def of_buffer(cls, handle, q, buffer, has_ee, indices, index_point, within, free):
-        """Return the state of one configuration whose arrays lie in ``buffer`` (_END,)."""
-        state = cls.__new__(cls)
-        state.handle, state.q, state.indices, state.index_point = handle, q, indices, \
-            index_point
-        state.within_limits, state.interference_free = within, free
-        state._arrays, state._buffer = None, (buffer, has_ee)
-        return state
-
-    def _view(self, start, stop, shape=None):
-        # One configuration: a view of the buffer (each property makes only its own; a flat
-        # slice is already a vector).
-        view = self._buffer[0][start:stop]
-        return view if shape is None else view.reshape(shape)
-
-    @property
-    def R_base_ee(self) -> np.ndarray:
-        """Rotation of the EE frame in base axes, (..., 3, 3)."""
-        return self._arrays[0] if self._buffer is None else self._view(_R, _P_RCM, (3, 3))
-
-    @property
-    def p_base_rcm_m(self) -> np.ndarray:
-        """RCM position in the base frame [m], (..., 3)."""
-        return self._arrays[1] if self._buffer is None else self._view(_P_RCM, _P_EE)
-
-    @property
-    def p_base_ee_m(self) -> np.ndarray:
-        """EE position in the base frame [m], (..., 3)."""
-        return self._arrays[2] if self._buffer is None else self._view(_P_EE, _QUAT)
 
     @property
     def pose_base_ee(self) -> np.ndarray:
-        """
-        Return the EE pose as (..., 7): position [m] in the base frame, then quaternion xyzw.
-
-        The quaternion is of ``R_base_ee`` (w >= 0). For one configuration it is a view of
-        the compiled call's buffer (PoseStamped's field order, so the node serializes it
-        with one copy); for a batch it is computed each time it is read.
-        """
-        if self._buffer is not None:
-            return self._view(_P_EE, _J_RCM)
+        """Return the EE poses (N, 7): position [m] in the base frame, quaternion xyzw."""
         return np.concatenate([self.p_base_ee_m, quaternion_from_rotation(self.R_base_ee)],
                               axis=-1)
-
-    @property
-    def jacobian_rcm_base(self) -> Optional[np.ndarray]:
-        """Return the paper's RCM Jacobian, eq (8), base axes (..., 6, 6); None if not kept."""
-        return self._arrays[3] if self._buffer is None else self._view(_J_RCM, _J_EE, (6, 6))
-
-    @property
-    def jacobian_ee_base(self) -> Optional[np.ndarray]:
-        """Return the EE-point Jacobian in base axes (..., 6, 6); None if not computed/kept."""
-        if self._buffer is None:
-            return self._arrays[4]
-        return self._view(_J_EE, _J_IDX, (6, 6)) if self._buffer[1] else None
 
     def __repr__(self):
         return (f'HandleState(handle={self.handle!r}, q={self.q!r}, '
                 f'p_base_ee_m={self.p_base_ee_m!r}, indices={self.indices!r})')
+
+
+class HandleData:
+    """
+    The results of one configuration, written in place: Pinocchio's model/data split.
+
+    ``evaluate(model, q)`` of one configuration returns a new one; ``evaluate_into(model,
+    data, q)`` overwrites one, so that the node's 1 kHz path allocates nothing (it keeps two
+    per handle: the one computed last, and the one being computed). The attributes are a
+    HandleState's for one configuration; the arrays are views of one buffer, each made when
+    first read, and ``values`` holds the indices in ``dexterity.INDEX_FIELDS`` order (what
+    ``indices`` returns as a DexterityIndices). ``values`` is None until a computation
+    succeeded, and again after one failed.
+    """
+
+    __slots__ = ('handle', 'index_point', 'characteristic_length_m', 'index_ee', 'buffer',
+                 'values', 'within_limits', 'interference_free', 'has_ee', '_views')
+
+    def __init__(self, model: HandleModel, index_point: str = 'rcm',
+                 characteristic_length_m: float = 1.0):
+        if index_point not in JACOBIAN_POINTS:
+            raise ValueError(f'index_point must be one of {JACOBIAN_POINTS}, got '
+                             f'{index_point!r}')
+        self.handle, self.index_point = model.name, index_point
+        self.characteristic_length_m = 1.0 if characteristic_length_m == 1.0 else \
+            check_characteristic_length(characteristic_length_m)
+        self.index_ee = index_point == 'ee'
+        self.buffer = np.empty(_END)
+        self.values, self.within_limits, self.interference_free = None, False, False
+        self.has_ee = False
+        self._views = {}
+
+    def _view(self, start, stop, shape=None):
+        key = start * _END + stop           # (the EE position and the pose share a start)
+        view = self._views.get(key)
+        if view is None:
+            view = self.buffer[start:stop]
+            self._views[key] = view = view if shape is None else view.reshape(shape)
+        return view
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint angles [rad] (6,): theta1 theta2 theta3 yaw pitch roll."""
+        return self._view(_Q, _END)
+
+    @property
+    def R_base_ee(self) -> np.ndarray:
+        """Rotation of the EE frame in base axes (3, 3)."""
+        return self._view(_R, _P_RCM, (3, 3))
+
+    @property
+    def p_base_rcm_m(self) -> np.ndarray:
+        """RCM position in the base frame [m] (3,)."""
+        return self._view(_P_RCM, _P_EE)
+
+    @property
+    def p_base_ee_m(self) -> np.ndarray:
+        """EE position in the base frame [m] (3,)."""
+        return self._view(_P_EE, _QUAT)
+
+    @property
+    def pose_base_ee(self) -> np.ndarray:
+        """
+        Return the EE pose (7,): position [m] in the base frame, then quaternion xyzw.
+
+        The quaternion is of ``R_base_ee`` (w >= 0); PoseStamped's field order, so that the
+        node serializes it with one copy.
+        """
+        return self._view(_P_EE, _J_RCM)
+
+    @property
+    def jacobian_rcm_base(self) -> np.ndarray:
+        """Return the paper's RCM Jacobian, eq (8), base axes (6, 6)."""
+        return self._view(_J_RCM, _J_EE, (6, 6))
+
+    @property
+    def jacobian_ee_base(self) -> Optional[np.ndarray]:
+        """Return the EE-point Jacobian in base axes (6, 6); None if not computed."""
+        return self._view(_J_EE, _J_IDX, (6, 6)) if self.has_ee else None
+
+    @property
+    def indices(self) -> DexterityIndices:
+        """Return the indices of the Jacobian at ``index_point`` (floats)."""
+        return DexterityIndices(*self.values, self.characteristic_length_m)
+
+    def __repr__(self):
+        return (f'HandleData(handle={self.handle!r}, q={self.q!r}, '
+                f'p_base_ee_m={self.p_base_ee_m!r}, values={self.values!r})')
 
 
 @formula
@@ -145,27 +182,28 @@ def state_into(k, q, index_ee, length, want_ee, R, p_rcm, p_ee, j_rcm, j_ee, j_i
 
 
 # Layout of the buffer of one configuration (see _evaluate_one): the EE position and the
-# quaternion adjacent, as PoseStamped orders them.
-_R, _P_RCM, _P_EE, _QUAT, _J_RCM, _J_EE, _J_IDX, _END = 0, 9, 12, 15, 19, 55, 91, 127
+# quaternion adjacent, as PoseStamped orders them; the joint angles last.
+_R, _P_RCM, _P_EE, _QUAT, _J_RCM, _J_EE, _J_IDX, _Q, _END = 0, 9, 12, 15, 19, 55, 91, 127, 133
 
 
 @formula
 def _evaluate_one(k, q, index_ee, length, want_ee, buf):
     """
-    One configuration into ``buf`` (layout above).
+    One configuration into ``buf`` (layout above; q: a tuple or an array of 6 floats).
 
     Returns (status: OK or what was not finite, the 7 index values, within limits,
     interference free) as one tuple: Python unpacks it faster than it reads a buffer.
     """
-    for v in q:
-        if not math.isfinite(v):
+    for m in range(6):
+        buf[_Q + m] = q[m]
+        if not math.isfinite(q[m]):
             return NON_FINITE_JOINTS, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), False, False
     R = buf[_R:_P_RCM].reshape((3, 3))
     j_rcm = buf[_J_RCM:_J_EE].reshape((6, 6))
     j_ee = buf[_J_EE:_J_IDX].reshape((6, 6))
-    j_idx = buf[_J_IDX:_END].reshape((6, 6))
-    values, within, free = state_into(k, q, index_ee, length, want_ee, R, buf[_P_RCM:_P_EE],
-                                      buf[_P_EE:_J_RCM], j_rcm, j_ee, j_idx)
+    j_idx = buf[_J_IDX:_Q].reshape((6, 6))
+    values, within, free = state_into(k, buf[_Q:_END], index_ee, length, want_ee, R,
+                                      buf[_P_RCM:_P_EE], buf[_P_EE:_J_RCM], j_rcm, j_ee, j_idx)
     quat = quaternion_of_rotation((buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6],
                                    buf[7], buf[8]))
     for m in range(4):
@@ -201,9 +239,12 @@ def _evaluate_rows(k, q, index_ee, length, want_ee, keep, R, p_rcm, p_ee, j_rcm,
 def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
              characteristic_length_m: float = 1.0, keep_jacobians: bool = True,
              ee_jacobian: bool = True, chunk: Optional[int] = None,
-             progress: Optional[Callable[[int], None]] = None) -> HandleState:
+             progress: Optional[Callable[[int], None]] = None
+             ) -> Union[HandleData, HandleState]:
     """
     Compute poses, Jacobians and indices of ``model`` at q, shape (6,) or (N, 6) [rad].
+
+    Returns a HandleData for one configuration, a HandleState for a batch.
 
     Raises ValueError for non-finite joints, and for one configuration also if a pose or a
     Jacobian is not finite (which finite joints cannot cause).
@@ -219,7 +260,6 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     length = 1.0
     if characteristic_length_m != 1.0:
         length = check_characteristic_length(characteristic_length_m)
-    index_ee = index_point == 'ee'
     if not (q.__class__ is tuple and len(q) == 6 and all(map(_is_float, q))):
         # (A tuple of six floats, as the node's pairer gives, is read by the compiled call
         # as it is.)
@@ -227,18 +267,42 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
                 not q.flags.c_contiguous:
             q = np.ascontiguousarray(q, dtype=float)
         if q.shape != (6,):
-            return _evaluate_batch(model, q, index_ee, length, keep_jacobians, ee_jacobian,
-                                   chunk, progress, index_point)
-    # One configuration, the node's 1 kHz path: one compiled call, then views of its buffer.
-    buf = np.empty(_END)
-    status, v, within, free = _evaluate_one(model.constants, q, index_ee, length, ee_jacobian,
-                                            buf)
+            return _evaluate_batch(model, q, index_point == 'ee', length, keep_jacobians,
+                                   ee_jacobian, chunk, progress, index_point)
+    data = HandleData(model, index_point, length)
+    _compute_into(model, data, q, ee_jacobian)
+    return data
+
+
+def evaluate_into(model: HandleModel, data: HandleData, q, ee_jacobian: bool = True) -> tuple:
+    """
+    Compute one configuration q (6,) [rad] into ``data``; return its index values.
+
+    The values are ``data.values``: the 7 indices in ``dexterity.INDEX_FIELDS`` order, of
+    the Jacobian at ``data.index_point``. Raises ValueError as :func:`evaluate` does for one
+    configuration; ``data.values`` is then None.
+    """
+    if not (q.__class__ is tuple and len(q) == 6 and all(map(_is_float, q))):
+        q = as_joint_array(q)
+        if q.shape != (6,):
+            raise ValueError(f'evaluate_into computes one configuration, got shape {q.shape}')
+        q = np.ascontiguousarray(q)
+    return _compute_into(model, data, q, ee_jacobian)
+
+
+def _compute_into(model, data, q, ee_jacobian):
+    # One configuration, the node's 1 kHz path: one compiled call into the data's buffer.
+    status, v, within, free = _evaluate_one(model.constants, q, data.index_ee,
+                                            data.characteristic_length_m, ee_jacobian,
+                                            data.buffer)
     if status != OK:
+        data.values = None
         if status == NON_FINITE_JOINTS:
             as_joint_array(q)           # raises, naming the value
         raise ValueError('kinematics gave a non-finite pose or Jacobian')
-    return HandleState.of_buffer(model.name, q, buf, ee_jacobian or index_ee,
-                                 DexterityIndices(*v, length), index_point, within, free)
+    data.values, data.within_limits, data.interference_free = v, within, free
+    data.has_ee = ee_jacobian or data.index_ee
+    return v
 
 
 def _evaluate_batch(model, q, index_ee, length, keep_jacobians, ee_jacobian, chunk, progress,

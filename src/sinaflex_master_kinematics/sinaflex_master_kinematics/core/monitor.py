@@ -24,6 +24,7 @@ from typing import Callable, Dict, Mapping, NamedTuple, Optional, Sequence, Tupl
 
 import numpy as np
 
+from sinaflex_master_kinematics.core.dexterity import INDEX_FIELDS
 from sinaflex_master_kinematics.core.geometry import (ENCODER_JOINTS, MOTOR_JOINTS,
                                                       ConsoleGeometry)
 
@@ -297,6 +298,8 @@ class SingularityHysteresis:
             raise ValueError(f'the leave threshold ({leave}) must be greater than the '
                              f'enter threshold ({enter})')
         self.index, self.field = index, SINGULARITY_INDICES[index]
+        # Where the index sits in the core's index values (dexterity.INDEX_FIELDS order).
+        self.position = INDEX_FIELDS.index(self.field)
         self.enter, self.leave = float(enter), float(leave)
         self.near_singular = near_singular
 

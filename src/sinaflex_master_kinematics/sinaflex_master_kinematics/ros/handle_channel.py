@@ -21,7 +21,8 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from sinaflex_master_kinematics.core.crtk import ee_twist_base
-from sinaflex_master_kinematics.core.evaluation import evaluate
+from sinaflex_master_kinematics.core.dexterity import INDEX_FIELDS
+from sinaflex_master_kinematics.core.evaluation import HandleData, evaluate, evaluate_into
 from sinaflex_master_kinematics.core.jacobian import jacobian_in_ee_frame
 from sinaflex_master_kinematics.core.geometry import KINEMATIC_JOINTS
 from sinaflex_master_kinematics.core import monitor
@@ -51,6 +52,11 @@ OUTPUTS = {
     'gripper': ('gripper/measured_js', JointState),
 }
 
+
+# Where the published indices sit in the core's index values.
+_MANIPULABILITY, _TRANSLATIONAL, _ROTATIONAL, _SIGMA_MIN = (
+    INDEX_FIELDS.index(f) for f in ('manipulability', 'translational_inverse_condition',
+                                    'rotational_inverse_condition', 'sigma_min'))
 
 _LEVELS = {monitor.OK: DiagnosticStatus.OK, monitor.WARN: DiagnosticStatus.WARN,
            monitor.ERROR: DiagnosticStatus.ERROR}
@@ -85,6 +91,7 @@ class HandleChannel:
         self.started_ns, self.window_started = time.monotonic_ns(), time.monotonic()
         self.frame = frame = p['base_frame']
         self.characteristic_length_m = p['characteristic_length_m']
+        self._spare = HandleData(model, 'rcm', self.characteristic_length_m)
         self.pose = encoders.PoseStampedEncoder(frame)
         self.twist = encoders.TwistStampedEncoder(frame)
         self.jacobian = encoders.JacobianEncoder()
@@ -146,34 +153,34 @@ class HandleChannel:
 
     def compute_and_publish(self, paired):
         """Compute one paired sample (core.evaluation), judge it and publish its outputs."""
-        # evaluate checks the poses and Jacobians; the published indices are checked here.
+        # Computed into the spare data; it becomes last_state once it is good.
+        data = self._spare
         try:
-            state = evaluate(self.model, paired.q,
-                             ee_jacobian=self._ee_read or (self.listening['cv'] and
-                                                           bool(paired.qd)),
-                             characteristic_length_m=self.characteristic_length_m)
-            idx = state.indices
-            if not math.isfinite(idx.manipulability + idx.sigma_min
-                                 + idx.rotational_inverse_condition
-                                 + idx.translational_inverse_condition):
+            v = evaluate_into(self.model, data, paired.q,
+                              self._ee_read or (self.listening['cv'] and bool(paired.qd)))
+            # evaluate_into checks the poses and Jacobians; the published indices, here.
+            if not math.isfinite(v[_MANIPULABILITY] + v[_SIGMA_MIN] + v[_ROTATIONAL]
+                                 + v[_TRANSLATIONAL]):
                 raise ValueError('a dexterity index is not finite')
         except ValueError as exc:
             self.reject('output', Rejection(monitor.NON_FINITE_OUTPUT,
                                             f'{exc}; not published'))
             return
         # The limits (gripper included) and the hysteresis (core.monitor).
-        within = bool(self.limits(state.within_limits, paired.gripper_rad))
+        within = bool(self.limits(data.within_limits, paired.gripper_rad))
         if not within:
             self._note_out_of_limits(paired)
         self.last_out_of_limits = not within
         hy = self.hysteresis
-        value = hy.value(idx)
+        value = v[hy.position]
         change = hy.update(value)
         if change:
             self._note_singularity(change, value)
-        self.publish(paired, state, within)
+        self.publish(paired, data, v, within)
         self.health.published += 1
-        self.last_skew_ns, self.last_state = paired.skew_ns, state
+        self._spare, self.last_state = self.last_state or HandleData(
+            self.model, 'rcm', self.characteristic_length_m), data
+        self.last_skew_ns = paired.skew_ns
         self.last_stamp_ns = t = paired.stamp_ns
         self.latency_ns.append(time.time_ns() - t)
 
@@ -225,14 +232,14 @@ class HandleChannel:
         # then skips the other nine tests per sample).
         self._beyond_dexterity = any(v for k, v in L.items() if k != 'dexterity')
 
-    def publish(self, paired, state, within):
-        """Publish every listened-to output of one computed sample."""
+    def publish(self, paired, state, values, within):
+        """Publish every listened-to output of one sample: its HandleData, index values."""
         L, R, t = self.listening, self.raw, paired.stamp_ns
-        near, idx = self.hysteresis.near_singular, state.indices
+        near = self.hysteresis.near_singular
         if L['dexterity']:
             R['dexterity'](self.dexterity.encode(
-                t, idx.manipulability, idx.translational_inverse_condition,
-                idx.rotational_inverse_condition, idx.sigma_min, near, within))
+                t, values[_MANIPULABILITY], values[_TRANSLATIONAL], values[_ROTATIONAL],
+                values[_SIGMA_MIN], near, within))
         if not self._beyond_dexterity:
             return
         if L['cp']:
