@@ -151,6 +151,115 @@ def test_a_non_finite_result_is_counted_and_never_published(node, monkeypatch):
     assert any('non-finite' in m for _, m, _ in logger.calls)
 
 
+@pytest.mark.parametrize('index', ['manipulability', 'translational', 'rotational'])
+def test_published_dexterity_is_the_core_result_by_name(index):
+    # The node reads the indices it publishes, and the one its hysteresis watches, by
+    # position in the core's index values: compared here with evaluate's, by field name.
+    import numpy as np
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message
+    from sinaflex_master_msgs.msg import Dexterity
+    from sinaflex_master_kinematics.core.evaluation import evaluate
+    from sinaflex_master_kinematics.core.monitor import SingularityHysteresis
+    rng = np.random.default_rng(7)
+    n_cycles = 60
+    # Raw driver values around the middle of the joint ranges (the transmissions map them).
+    motor = rng.uniform(-0.3, 0.3, (n_cycles, 3)) + [0.0, 0.3, 0.5]
+    encoder = np.column_stack([rng.uniform(-0.6, 0.6, (n_cycles, 3)), np.full(n_cycles, 0.1)])
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=random_domain_id())
+    # Thresholds around the watched index's median, so that the near-singular flag changes.
+    probe = KinematicsNode(context=context)
+    values = []
+    ch = probe.channels['left']
+    stamp = time.time_ns()
+    for m, e in zip(motor, encoder):
+        stamp += 1_000_000
+        _feed(probe, 'left', 'motor', stamp, MOTOR_JOINTS, m.tolist())
+        _feed(probe, 'left', 'encoder', stamp, ENCODER_JOINTS, e.tolist())
+        values.append(getattr(ch.last_state.indices,
+                              SingularityHysteresis(index).field))
+    probe.destroy_node()
+    enter = float(np.median(values))
+    leave = enter + 0.2 * float(np.std(values))
+    n = KinematicsNode(context=context, parameter_overrides=[
+        Parameter('singularity_index', value=index),
+        Parameter('singularity_enter_threshold', value=enter),
+        Parameter('singularity_leave_threshold', value=leave)])
+    try:
+        ch = n.channels['left']
+        published = []
+        ch.refresh_listening = lambda: None
+        ch.set_listening({k: k == 'dexterity' for k in ch.listening})
+        ch.raw = dict(ch.raw, dexterity=published.append)
+        rule = SingularityHysteresis(index, enter, leave)
+        expected = []
+        stamp = time.time_ns()
+        for m, e in zip(motor, encoder):
+            stamp += 1_000_000
+            _feed(n, 'left', 'motor', stamp, MOTOR_JOINTS, m.tolist())
+            _feed(n, 'left', 'encoder', stamp, ENCODER_JOINTS, e.tolist())
+            ref = evaluate(ch.model, np.array(ch.last_state.q)).indices
+            rule.update(rule.value(ref))
+            expected.append((ref.manipulability, ref.translational_inverse_condition,
+                             ref.rotational_inverse_condition, ref.sigma_min,
+                             rule.near_singular))
+        got = [deserialize_message(b, Dexterity) for b in published]
+        assert [(d.manipulability, d.translational_inverse_condition,
+                 d.rotational_inverse_condition, d.sigma_min, d.near_singular)
+                for d in got] == expected
+        assert 0 < sum(x[-1] for x in expected) < n_cycles      # the flag did change
+    finally:
+        n.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+SERVING = r'''
+import json, time
+import rclpy
+from rclpy.serialization import serialize_message
+from sinaflex_master_msgs.srv import ComputeKinematics
+from sinaflex_master_kinematics.core.evaluation import _evaluate_one
+from sinaflex_master_kinematics.core.geometry import ENCODER_JOINTS, MOTOR_JOINTS
+from sinaflex_master_kinematics.ros.conversions import make_joint_state
+from sinaflex_master_kinematics.ros.kinematics_node import KinematicsNode
+rclpy.init()
+n = KinematicsNode()
+started = len(_evaluate_one.signatures)
+stamp = time.time_ns()
+for k in range(20):
+    stamp += 1_000_000
+    for stream, names, pos in (('motor', MOTOR_JOINTS, [0.0, 0.3, 0.5]),
+                               ('encoder', ENCODER_JOINTS, [0.1, 0.2, 0.0, 0.1])):
+        n._on_joint_state(n.channels['left'], stream,
+                          serialize_message(make_joint_state(stamp, names, pos)))
+req = ComputeKinematics.Request(handle='left', joint_positions=[0.1, 0.4, 0.6, 0.0, 0.1, 0.2])
+ok = n._on_compute(req, ComputeKinematics.Response()).success
+print(json.dumps({'started': started, 'served': len(_evaluate_one.signatures), 'ok': ok,
+                  'published': n.channels['left'].health.published}))
+'''
+
+
+def test_serving_compiles_nothing_after_start_up(tmp_path):
+    # A first call of a compiled function in a version not loaded yet stalls the executor
+    # (~10 ms from numba's cache, ~1 s without it): start-up loads every version the inputs
+    # (the pairer's tuple) and the compute_kinematics service (an array) use. A fresh
+    # process, so that nothing else has loaded them before.
+    import json
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random_domain_id()),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.pop('NUMBA_DISABLE_JIT', None)
+    out = subprocess.run([sys.executable, '-c', SERVING], env=env, capture_output=True,
+                         text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen['ok'] and seen['published'] == 20
+    assert seen['served'] == seen['started'], seen
+
+
 def test_package_dds_profile_is_used_unless_one_is_chosen():
     from sinaflex_master_kinematics.ros.spinning import (FASTDDS_PROFILES_ENV,
                                                          use_package_dds_profile)

@@ -101,11 +101,15 @@ class HandleChannel:
         self.gripper = encoders.JointStateEncoder([f'{name}_gripper'], frame)
         self.publishers, self.raw = {}, {}
         self.set_listening({k: False for k in OUTPUTS})
-        # Warm up before the first sample, with a tuple of floats as the pairer gives.
+        # Warm up before the first sample (a first call loads its compiled code: ~10 ms, and
+        # ~1 s if numba's cache is gone): a tuple of floats as the pairer gives, an array as
+        # the compute_kinematics service does.
         lo, hi = model.geometry.limits_array()
-        for ee in (False, True):
-            evaluate(model, tuple((0.5 * (np.array(lo) + np.array(hi))).tolist()),
-                     ee_jacobian=ee, characteristic_length_m=p['characteristic_length_m'])
+        middle = 0.5 * (np.array(lo) + np.array(hi))
+        for q in (tuple(middle.tolist()), middle):
+            for ee in (False, True):
+                evaluate(model, q, ee_jacobian=ee,
+                         characteristic_length_m=p['characteristic_length_m'])
 
     def reject(self, source, rejection):
         """Count a rejection and log it (throttled per handle and reason)."""
@@ -153,6 +157,7 @@ class HandleChannel:
 
     def compute_and_publish(self, paired):
         """Compute one paired sample (core.evaluation), judge it and publish its outputs."""
+        self.last_skew_ns = paired.skew_ns
         # Computed into the spare data; it becomes last_state once it is good.
         data = self._spare
         try:
@@ -178,9 +183,9 @@ class HandleChannel:
             self._note_singularity(change, value)
         self.publish(paired, data, v, within)
         self.health.published += 1
-        self._spare, self.last_state = self.last_state or HandleData(
-            self.model, 'rcm', self.characteristic_length_m), data
-        self.last_skew_ns = paired.skew_ns
+        previous, self.last_state = self.last_state, data
+        self._spare = previous if previous is not None else \
+            HandleData(self.model, 'rcm', self.characteristic_length_m)
         self.last_stamp_ns = t = paired.stamp_ns
         self.latency_ns.append(time.time_ns() - t)
 
