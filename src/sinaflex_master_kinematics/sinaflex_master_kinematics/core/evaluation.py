@@ -30,6 +30,13 @@ JACOBIAN_POINTS = ('rcm', 'ee')
 # A float or a numpy float64 (a subclass): what numba reads as a float64.
 _is_float = float.__instancecheck__
 
+
+def _six_floats(q) -> bool:
+    # A tuple of six floats (the node's pairer gives one) is read by the compiled call as it
+    # is; anything else goes through an array.
+    return q.__class__ is tuple and len(q) == 6 and all(map(_is_float, q))
+
+
 # Status of one configuration (the kernels return it; evaluate raises for the bad ones).
 OK, NON_FINITE_JOINTS, NON_FINITE_RESULT = 0, 1, 2
 
@@ -260,9 +267,7 @@ def evaluate(model: HandleModel, q, *, index_point: str = 'rcm',
     length = 1.0
     if characteristic_length_m != 1.0:
         length = check_characteristic_length(characteristic_length_m)
-    if not (q.__class__ is tuple and len(q) == 6 and all(map(_is_float, q))):
-        # (A tuple of six floats, as the node's pairer gives, is read by the compiled call
-        # as it is.)
+    if not _six_floats(q):
         if q.__class__ is not np.ndarray or q.dtype != np.float64 or \
                 not q.flags.c_contiguous:
             q = np.ascontiguousarray(q, dtype=float)
@@ -282,7 +287,7 @@ def evaluate_into(model: HandleModel, data: HandleData, q, ee_jacobian: bool = T
     the Jacobian at ``data.index_point``. Raises ValueError as :func:`evaluate` does for one
     configuration; ``data.values`` is then None.
     """
-    if not (q.__class__ is tuple and len(q) == 6 and all(map(_is_float, q))):
+    if not _six_floats(q):
         q = as_joint_array(q)
         if q.shape != (6,):
             raise ValueError(f'evaluate_into computes one configuration, got shape {q.shape}')

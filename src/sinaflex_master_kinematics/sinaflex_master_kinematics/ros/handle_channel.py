@@ -67,7 +67,6 @@ class HandleChannel:
 
     def __init__(self, name, model, p, joint_names, log):
         self.name, self.model, self.log = name, model, log     # log(key, level, text())
-        self.geometry = model.geometry
         self.pairer = HandlePairer(p['pairing_policy'], int(round(p['max_skew_s'] * 1e9)),
                                    int(round(p['stamp_reset_s'] * 1e9)),
                                    int(round(p['pairing_timeout_s'] * 1e9)))
@@ -109,7 +108,7 @@ class HandleChannel:
         for q in (tuple(middle.tolist()), middle):
             for ee in (False, True):
                 evaluate(model, q, ee_jacobian=ee,
-                         characteristic_length_m=p['characteristic_length_m'])
+                         characteristic_length_m=self.characteristic_length_m)
 
     def reject(self, source, rejection):
         """Count a rejection and log it (throttled per handle and reason)."""
@@ -122,7 +121,7 @@ class HandleChannel:
     # lambda in a method makes Python create a cell per captured variable on every call.
     def take(self, stream, values, now_ns):
         """
-        Validate one input and pair it; return the PairedSample to compute now, or None.
+        Validate one input and pair it; compute and publish the pair it completes, if any.
 
         The rules are core.monitor's and core.pairing's. ``values``: (sec, nanosec, names,
         positions, velocities, efforts) as the wire reader gives them; ``now_ns``: the
@@ -132,7 +131,7 @@ class HandleChannel:
         sample = self.validators[stream].check(*values)
         if type(sample) is Rejection:
             self.reject(stream, sample)
-            return None
+            return
         if sample.notes:
             for note in sample.notes:
                 self.noted[note] += 1
@@ -141,19 +140,21 @@ class HandleChannel:
         result = pairer.offer(sample, now_ns)
         if pairer.resets != resets:
             self._note_reset(stream)
-        return self._paired(stream, result)
+        if result is not None:
+            self._paired(stream, result)
 
     def tick(self, source, now_ns):
-        """Return what the pairer's timer gives (source 'timer' or 'timeout'), as take."""
+        """Pair on the pairer's timer (source 'timer' or 'timeout'), then as take."""
         pairer = self.pairer
-        return self._paired(source, pairer.pair() if source == 'timer' else
-                            pairer.expire(now_ns))
+        result = pairer.pair() if source == 'timer' else pairer.expire(now_ns)
+        if result is not None:
+            self._paired(source, result)
 
     def _paired(self, source, result):
-        if result is None or type(result) is PairedSample:
-            return result
-        self.reject(source, result)
-        return None
+        if type(result) is PairedSample:
+            self.compute_and_publish(result)
+        else:
+            self.reject(source, result)
 
     def compute_and_publish(self, paired):
         """Compute one paired sample (core.evaluation), judge it and publish its outputs."""

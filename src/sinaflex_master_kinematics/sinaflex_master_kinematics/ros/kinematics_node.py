@@ -134,9 +134,7 @@ class KinematicsNode(Node):
         except ValueError as exc:
             ch.reject(stream, _read_error(exc))
             return
-        paired = ch.take(stream, values, now)
-        if paired is not None:
-            ch.compute_and_publish(paired)
+        ch.take(stream, values, now)
 
     def _on_all_joints(self, payload):
         try:
@@ -148,7 +146,7 @@ class KinematicsNode(Node):
             return
         for ch in self.channels.values():     # each handle takes its own joints
             for stream in ('motor', 'encoder'):
-                self._take(ch, stream, values)
+                ch.take(stream, values, self._received(ch, stream))
 
     def _received(self, ch, stream) -> int:
         if not ch.received:
@@ -157,17 +155,10 @@ class KinematicsNode(Node):
         ch.last_input_ns[stream] = now = time.monotonic_ns()
         return now
 
-    def _take(self, ch, stream, values):
-        paired = ch.take(stream, values, self._received(ch, stream))
-        if paired is not None:
-            ch.compute_and_publish(paired)
-
     def _on_tick(self, source):
         now = time.monotonic_ns()
         for ch in self.channels.values():
-            paired = ch.tick(source, now)
-            if paired is not None:
-                ch.compute_and_publish(paired)
+            ch.tick(source, now)
 
     def _publish_urdf_joints(self):
         if self.urdf_js_pub.get_subscription_count():       # built only when read
